@@ -1,0 +1,1 @@
+"""Design-space exploration: search space, Optuna study, trials, reports."""

@@ -103,12 +103,15 @@ CASES = {
                               leaf_bits=12), {}),
     "saturating-32bit-steps": (dict(n_landmarks=5, n_cascades=2, n_trees=40, depth=2,
                                     pool_size=10), {}, dict(trees_in_parallel=5)),
+    "leaf-sum-64bit": (dict(n_landmarks=3, n_cascades=2, n_trees=1200, depth=1, pool_size=10),
+                       dict(leaf_bits=24), dict(trees_in_parallel=4)),
     "coef-saturates": (dict(n_landmarks=7, n_cascades=3, n_trees=4, depth=3, pool_size=15),
                        dict(shape_frac=20, coef_bits=8, coef_frac=7, delta_frac=16), {}),
 }
-#: leaf scale of the saturating cases, and whether every step fits the 32-bit accumulator
-SATURATING = {"saturating-64bit-steps": (600.0, False), "saturating-20bit": (150.0, True),
-              "saturating-32bit-steps": (60.0, True)}
+#: leaf scale of the saturating cases, and whether every cascade's leaf sum fits 32 bits (the
+#: kernel's int32_t or int64_t leaf_sum_t)
+SATURATING = {"saturating-64bit-steps": (600.0, True), "saturating-20bit": (150.0, True),
+              "saturating-32bit-steps": (60.0, True), "leaf-sum-64bit": (600.0, False)}
 
 
 @pytest.mark.parametrize("case", list(CASES))
@@ -120,8 +123,8 @@ def test_kernel_equals_emulator(tmp_path, case):
         _big_leaves(model, SATURATING[case][0])
     fixed = quantize_ert(model, QuantSpec(**spec_kw))
     faces = random_faces(seed)
-    if case in SATURATING:  # the kernel's 32-bit or 64-bit accumulator path
-        assert all(hls_ert.acc32(c, fixed.spec) for c in fixed.cascades) == SATURATING[case][1]
+    if case in SATURATING:  # the kernel's 32-bit or 64-bit leaf-sum path
+        assert all(c.leaf_sum_bits <= 32 for c in fixed.cascades) == SATURATING[case][1]
     result = export_and_check(fixed, tmp_path / case, faces, **export_kw)
     if case in SATURATING:  # it did saturate: wrapping would give other landmarks
         wrapping = dataclasses.replace(

@@ -83,16 +83,19 @@ def reference_emulate(fixed, image, box):
             py = ((top << s) + h * uy + (1 << (s - 1))) >> s
             pixel.append(int(image[py, px]) if 0 <= px < width and 0 <= py < height else 0)
         n_split = cas.thresh_q.shape[1]
+        leaf_sum = [0] * (2 * n)
         for t in range(cas.n_trees):
             i = 0
             while i < n_split:
                 a, b = cas.split_idx[t, i]
                 i = 2 * i + 1 if pixel[a] - pixel[b] > cas.thresh_q[t, i] else 2 * i + 2
             leaf = cas.leaves_q[t, i - n_split]
-            for j in range(n):
-                for axis in range(2):
-                    step = int(leaf[2 * j + axis]) << cas.leaf_shift
-                    cur[j][axis] = over(cur[j][axis] + step, spec.shape_bits)
+            for v in range(2 * n):
+                leaf_sum[v] += int(leaf[v])
+        for j in range(n):
+            for axis in range(2):
+                step = leaf_sum[2 * j + axis] << cas.leaf_shift
+                cur[j][axis] = over(cur[j][axis] + step, spec.shape_bits)
     return [[wrapped(((left << s) + w * x) >> (s - o), 32),
              wrapped(((top << s) + h * y) >> (s - o), 32)] for x, y in cur]
 

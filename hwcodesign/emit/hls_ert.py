@@ -51,7 +51,7 @@ _INT32 = (-(1 << 31), (1 << 31) - 1)
 #: Names the generated kernel, testbench and C driver define beside the top function: a top
 #: function of one of these names would clash with them (c_identifier appends ``_id``).
 KERNEL_NAMES = frozenset("""
-    cascade similarity accumulate accumulate32 Box Reader put_u32 fail leaf_table
+    cascade similarity accumulate leaf_sum_t Box Reader put_u32 fail leaf_table
     hwc_predict hwc_set_leaves hwc_n_landmarks shape_t fq_t delta_t leaf_t thresh_t
     pool_idx_t landmark_idx_t
 """.split())
@@ -155,21 +155,6 @@ def leaf_table(fixed: FixedERT, trees_in_parallel: int = 1) -> np.ndarray:
     cascade, tree, leaf, coordinate."""
     return np.concatenate([_padded(c, trees_in_parallel)[2].reshape(-1)
                            for c in fixed.cascades]).astype(np.int64)
-
-
-def acc32(cas, spec) -> bool:
-    """Whether the 32-bit accumulator forms of ``fixed_point.h`` give exactly the spec's 64-bit
-    results for this cascade: always when wrapping (shape_bits <= 32, only the low 32 bits of a
-    step matter); when saturating, if every step leaf << leaf_shift fits 32 bits (shape_bits ==
-    32) or the sum of a step and any accumulator value does (shape_bits < 32)."""
-    if spec.acc_overflow == "wrap":
-        return True
-    lo = int(cas.leaves_q.min()) << cas.leaf_shift
-    hi = int(cas.leaves_q.max()) << cas.leaf_shift
-    if spec.shape_bits == 32:
-        return -(1 << 31) <= lo and hi <= (1 << 31) - 1
-    room = (1 << 31) - 1 - (1 << (spec.shape_bits - 1))
-    return -room <= lo and hi <= room
 
 
 def write_leaves(fixed: FixedERT, trees_in_parallel: int = 1) -> bytes:
@@ -415,8 +400,8 @@ def _cascade_data(i: int, cas, spec, ddr: bool, offset: int, factor: int) -> str
         f"constexpr int C{i}_POOL = {cas.feature_pool_size};",
         f"constexpr int C{i}_LEAF_FRAC = {cas.leaf_frac};",
         f"constexpr int C{i}_LEAF_SHIFT = {cas.leaf_shift};  // SHAPE_FRAC - C{i}_LEAF_FRAC",
-        f"constexpr bool C{i}_ACC32 = {'true' if acc32(cas, spec) else 'false'};  // the 32-bit "
-        "accumulator is exact for these leaves",
+        f"constexpr int C{i}_SUM_BITS = {cas.leaf_sum_bits};  // holds any sum of one leaf per "
+        "tree",
     ]
     if ddr:
         lines.append(f"constexpr int64_t C{i}_LEAF_OFFSET = {offset};  // first leaf_t of this "
@@ -454,7 +439,7 @@ def _cascade_call(i: int, cas, storage: str, factor: int) -> str:
             arrays.append(f"C{i}_LEAF")
         lines += [f"#pragma HLS ARRAY_PARTITION variable={a} type=cyclic factor={factor} dim=1"
                   for a in arrays]
-    targs = f"C{i}_TREES, C{i}_DEPTH, C{i}_POOL, C{i}_LEAF_SHIFT, C{i}_ACC32"
+    targs = f"C{i}_TREES, C{i}_DEPTH, C{i}_POOL, C{i}_LEAF_SHIFT, C{i}_SUM_BITS"
     leaf = "leaves"
     if storage == "ddr":
         targs += f", C{i}_LEAF_OFFSET"
@@ -643,6 +628,11 @@ def _data(e: _Export) -> str:
     }, "data.h.tmpl")
 
 
+_LEAF_SUM_STD = ("template <int BITS>\n"
+                 "using leaf_sum_t = typename std::conditional<(BITS <= 32), int32_t, int64_t>::type;")
+_LEAF_SUM_AP = "template <int BITS>\nusing leaf_sum_t = ap_int<BITS>;"
+
+
 def _kernel(e: _Export) -> str:
     image_depth = max(1, max(im.size for im, _ in e.faces))
     interface = [f"#pragma HLS INTERFACE m_axi port=image offset=slave bundle=gmem0 "
@@ -664,6 +654,7 @@ def _kernel(e: _Export) -> str:
                 "leaf_read": "leaves[t][leaf_of[t]][j]"}
     return render(template("ert/kernel.cpp.tmpl"), {
         **e.common(), **leaf, "banner": e.banner("//", f"{e.ident}.cpp: the kernel"),
+        "leaf_sum_type": (_LEAF_SUM_AP if e.ap_types else _LEAF_SUM_STD),
         "leaf_of_partition": (f"\n#pragma HLS ARRAY_PARTITION variable=leaf_of type=cyclic "
                               f"factor={e.factor} dim=1" if e.factor > 1 else ""),
         "interface_pragmas": "\n".join(interface),
@@ -759,7 +750,7 @@ def _config(e: _Export, extra_config: dict | None) -> str:
             "leaf_frac": [c.leaf_frac for c in fixed.cascades],
             "leaf_shift": [c.leaf_shift for c in fixed.cascades],
             "kernel_trees": [padded_trees(c.n_trees, e.factor) for c in fixed.cascades],
-            "acc32": [acc32(c, spec) for c in fixed.cascades],
+            "leaf_sum_bits": [c.leaf_sum_bits for c in fixed.cascades],
             "recip": int(fixed.recip),
             "recip_bits": fixed.recip_bits,
             "splits": int(sum(c.thresh_q.size for c in fixed.cascades)),

@@ -31,8 +31,10 @@ For each cascade:
         pixel[j] = image[py][px] if 0 <= px < width and 0 <= py < height else 0
 
   3. for each tree: from node 0, go to 2i+1 if pixel[idx1] - pixel[idx2] > thresh_q[i] else
-     2i+2, for depth levels; then for every coordinate
-     ``cur = acc_overflow(cur + (leaf_q << leaf_shift), shape_bits)``, tree after tree.
+     2i+2, for depth levels; then, for every coordinate, the chosen leaves of all the cascade's
+     trees are summed exactly (``leaf_sum``, an integer of ``leaf_sum_bits``: no sum of one
+     leaf per tree can need more, so the trees may be added in any order) and the shape takes
+     them once: ``cur = acc_overflow(cur + (leaf_sum << leaf_shift), shape_bits)``.
 Finally, in image pixels (Q O)::
 
         out_x = ((left << S) + w * cur_x) >> (S - O),  out_y likewise with top, h.
@@ -96,6 +98,12 @@ class FixedCascade:
         if getattr(self, "_leaf_bound", None) is None:
             self._leaf_bound = np.abs(self.leaves_q).max(axis=1).sum(axis=0)
         return self._leaf_bound
+
+    @property
+    def leaf_sum_bits(self) -> int:
+        """Bits of the signed integer that holds, for every coordinate, any sum of one leaf per
+        tree (Q leaf_frac): the kernel's per-cascade leaf accumulator, exact by construction."""
+        return int(self.leaf_bound.max(initial=0)).bit_length() + 1
 
     @property
     def n_trees(self) -> int:
@@ -191,4 +199,7 @@ def quantize_ert(model: ERTModel, spec: QuantSpec | None = None) -> FixedERT:
             anchor_idx=cas.anchor_idx.astype(np.int64), deltas_q=deltas_q,
             split_idx=cas.split_idx.astype(np.int64), thresh_q=thresh_q,
             leaves_q=sat(leaves_q, spec.leaf_bits), leaf_frac=frac, leaf_shift=s - frac))
+        if cascades[-1].leaf_sum_bits + cascades[-1].leaf_shift > 62:
+            raise ConfigError(f"quant spec: cascade {c}'s leaf sum << {s - frac} would need more "
+                              "than 62 bits; lower shape_frac or leaf_bits")
     return FixedERT(spec, mean_q, fq, recip, cascades)

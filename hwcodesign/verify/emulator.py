@@ -148,33 +148,19 @@ def emulate(fixed: FixedERT, images, boxes=None, counters: Counters | None = Non
 
 
 def _accumulate(cur, leaves, chosen, shift, bits, overflow, leaf_bound):
-    """cur (B, D) + the chosen leaves (B, T) shifted, tree after tree, with the accumulator's
-    overflow rule applied after every addition.
+    """cur (B, D) + the exact sum of the chosen leaves (B, T), shifted, with the accumulator's
+    overflow rule applied once (step 3 of the spec).
 
-    The plain sum is one matrix product of the faces' one-hot leaf choices with the leaf table,
-    which is exact: every partial sum is an integer below 2^24 (then float32 is used) or 2^53
-    (float64).  Wrapping is
-    addition modulo 2^bits, so wrapping the sum once is the same as wrapping every step; for
-    saturation, faces whose running sum cannot leave the range (|cur| + the sum of the largest
-    leaf magnitudes, ``leaf_bound``) take the plain sum, the others are added tree by tree.
-    """
-    faces, trees = chosen.shape
-    exact32 = int(leaf_bound.max(initial=0)) < (1 << 24)  # every partial sum is below it
+    The sum is one matrix product of the faces' one-hot leaf choices with the leaf table, which
+    is exact: every partial sum is an integer below ``leaf_bound`` < 2^24 (then float32 is used)
+    or < 2^53 (float64)."""
+    faces = chosen.shape[0]
+    exact32 = int(leaf_bound.max(initial=0)) < (1 << 24)
     dtype = np.float32 if exact32 else np.float64
     onehot = np.zeros((faces, leaves.shape[0]), dtype=dtype)
     onehot.reshape(-1)[(np.arange(faces)[:, None] * leaves.shape[0] + chosen).reshape(-1)] = 1
     total = (onehot @ leaves.astype(dtype)).astype(np.int64) << np.int64(shift)
-    if overflow == "wrap":
-        return wrap(cur + total, bits)
-    hi = (1 << (bits - 1)) - 1
-    out = cur + total
-    risky = np.flatnonzero(((np.abs(cur) + (leaf_bound << np.int64(shift))) > hi).any(axis=1))
-    for f in risky:  # saturation depends on the order: tree after tree
-        acc = cur[f].copy()
-        for j in range(trees):
-            acc = sat(acc + (leaves[chosen[f, j]] << np.int64(shift)), bits)
-        out[f] = acc
-    return out
+    return wrap(cur + total, bits) if overflow == "wrap" else sat(cur + total, bits)
 
 
 def to_pixels(landmarks_q: np.ndarray, out_frac: int) -> np.ndarray:

@@ -68,45 +68,6 @@ constexpr int64_t wrap(int64_t v, int bits) {
                                   (UINT64_C(1) << (bits - 1)));
 }
 
-// ---- 32-bit forms of the accumulator's overflow rules.  The exporter uses them for a cascade
-// only where it has proved that they give the 64-bit results (every step of the cascade fits
-// 32 bits; see ACC32 in the kernel): cheaper adders in hardware, and vectorizable on a CPU.
-
-// uint32_t -> int32_t modulo 2^32 (well defined, unlike the plain conversion before C++20).
-constexpr int32_t to_signed32(uint32_t u) {
-    return u <= static_cast<uint32_t>(INT32_MAX) ? static_cast<int32_t>(u)
-                                                 : -static_cast<int32_t>(~u) - 1;
-}
-
-// v << s modulo 2^32, 0 <= s < 64 (0 for s >= 32).
-constexpr int32_t shl32(int32_t v, int s) {
-    return s < 32 ? to_signed32(static_cast<uint32_t>(v) << s) : 0;
-}
-
-// sat(a + b, bits) for a within bits bits.  bits == 32: any b; the 32-bit sum overflowed when a
-// and b have one sign and the wrapped sum the other, and then saturates towards a's sign.
-// bits < 32: a + b must fit 32 bits (the exporter checks |b| <= 2^31 - 1 - 2^(bits-1)).
-inline int32_t sat_add32(int32_t a, int32_t b, int bits) {
-    const uint32_t ua = static_cast<uint32_t>(a), ub = static_cast<uint32_t>(b);
-    const uint32_t sum = ua + ub;
-    if (bits == 32) {
-        const uint32_t overflow = 0u - (((ua ^ sum) & (ub ^ sum)) >> 31);  // all ones or 0
-        const uint32_t limit = static_cast<uint32_t>(INT32_MAX) + (ua >> 31);  // MAX or MIN
-        return to_signed32((overflow & limit) | (~overflow & sum));
-    }
-    const int32_t s = to_signed32(sum);
-    const int32_t hi = static_cast<int32_t>((UINT32_C(1) << (bits - 1)) - 1), lo = -hi - 1;
-    return s < lo ? lo : s > hi ? hi : s;
-}
-
-// wrap(a + b, bits) for bits <= 32: only the low 32 bits of a and b matter.
-inline int32_t wrap_add32(int32_t a, int32_t b, int bits) {
-    const uint32_t sum = static_cast<uint32_t>(a) + static_cast<uint32_t>(b);
-    if (bits == 32) return to_signed32(sum);
-    const uint32_t half = UINT32_C(1) << (bits - 1), mask = (UINT32_C(1) << bits) - 1;
-    return to_signed32(((sum + half) & mask) - half);
-}
-
 }  // namespace hwc
 
 #endif  // HWCODESIGN_FIXED_POINT_H_

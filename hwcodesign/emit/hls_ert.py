@@ -647,11 +647,13 @@ def _kernel(e: _Export) -> str:
         leaf = {"leaf_tparam": ", int64_t LEAF_OFFSET", "leaf_param": "const leaf_t *leaves",
                 "leaf_read": ("leaves[LEAF_OFFSET + (static_cast<int64_t>(t) * LEAVES + "
                               "leaf_of[t]) *\n                                       "
-                              "(2 * N_LANDMARKS) + j]")}
+                              "(2 * N_LANDMARKS) + j]"),
+                "leaf_row": ("leaves[LEAF_OFFSET + (static_cast<int64_t>(t) * LEAVES + "
+                             "leaf_of[t]) * (2 * N_LANDMARKS)]")}
     else:
         leaf = {"leaf_tparam": "",
                 "leaf_param": "const leaf_t leaves[TREES][1 << DEPTH][2 * N_LANDMARKS]",
-                "leaf_read": "leaves[t][leaf_of[t]][j]"}
+                "leaf_read": "leaves[t][leaf_of[t]][j]", "leaf_row": "leaves[t][leaf_of[t]][0]"}
     return render(template("ert/kernel.cpp.tmpl"), {
         **e.common(), **leaf, "banner": e.banner("//", f"{e.ident}.cpp: the kernel"),
         "leaf_sum_type": (_LEAF_SUM_AP if e.ap_types else _LEAF_SUM_STD),

@@ -259,7 +259,7 @@ def build_library(project_dir, *, build_dir=None, opt_flags=("-O2",), ap_types_i
     driver = out / f"{name}_capi.cpp"
     text = render(template("ert/capi.cpp.tmpl"), {
         "name": name, "ns": f"{name}_model",
-        "leaves_arg": ", leaf_table.data()" if ddr else ""}, "capi.cpp.tmpl")
+        "leaves_arg": ", leaf_table" if ddr else ""}, "capi.cpp.tmpl")
     if not driver.is_file() or driver.read_text() != text:
         driver.write_text(text)
     flags = [f for f in BASE_FLAGS if f != "-O2"] + list(opt_flags) + [
@@ -290,7 +290,10 @@ class KernelLibrary:
             except (OSError, ExportError) as exc:
                 raise VerifyError(f"{self.root}: cannot load the DDR leaf table: {exc}") from None
             self._lib.hwc_set_leaves.argtypes = [ctypes.c_void_p, ctypes.c_int64]
-            self._lib.hwc_set_leaves(table.ctypes.data, len(table))
+            self._lib.hwc_set_leaves.restype = ctypes.c_int
+            if self._lib.hwc_set_leaves(table.ctypes.data, len(table)) != 0:
+                raise VerifyError(f"{self.root}: no memory for the DDR leaf table "
+                                  f"({len(table)} values)")
 
     def predict(self, image: np.ndarray, boxes) -> np.ndarray:
         """(B, N, 2) int32 landmarks (Q out_frac) of the boxes in one uint8 grey image."""

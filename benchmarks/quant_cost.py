@@ -19,12 +19,14 @@ from hwcodesign.resources import resolve_model
 from hwcodesign.verify import emulate, to_pixels
 
 CONFIGS = [
-    dict(leaf_bits=16), dict(leaf_bits=16, leaf_scale="per_model"),
-    dict(leaf_bits=12), dict(leaf_bits=12, leaf_scale="per_model"),
-    dict(leaf_bits=8), dict(leaf_bits=8, leaf_scale="per_model"),
-    dict(leaf_bits=16, delta_bits=24, delta_frac=22),
-    dict(leaf_bits=18, delta_bits=24, delta_frac=22),
-    dict(leaf_bits=24, delta_bits=24, delta_frac=22),
+    dict(leaf_bits=16), dict(leaf_bits=12), dict(leaf_bits=8),
+    dict(leaf_bits=16, delta_bits=18, delta_frac=16), dict(leaf_bits=16, delta_bits=24,
+                                                          delta_frac=22),
+    dict(leaf_bits=16, leaf_scale="per_cascade", delta_bits=18, delta_frac=16),
+    dict(leaf_bits=16, leaf_scale="per_model", delta_bits=18, delta_frac=16),
+    dict(leaf_bits=12, leaf_scale="per_cascade"), dict(leaf_bits=8, leaf_scale="per_cascade"),
+    dict(leaf_bits=18, leaf_scale="per_cascade", delta_bits=24, delta_frac=22),
+    dict(leaf_bits=24, leaf_scale="per_cascade", delta_bits=24, delta_frac=22),
 ]
 
 
@@ -46,7 +48,9 @@ def main() -> None:
         start = time.perf_counter()
         fixed = to_pixels(emulate(quantize_ert(model, spec), items), spec.out_frac)
         err = nme(fixed, truth).mean()
-        leaf_mb = sum(c.leaves.size for c in model.cascades) * spec.leaf_bits / 8 / 1e6
+        leaf_bits = sum(c.leaves.size * spec.leaf_bits + c.leaves[..., 0].size
+                        * spec.leaf_exponent_bits for c in model.cascades)  # + per-leaf shifts
+        leaf_mb = leaf_bits / 8 / 1e6
         diff = np.abs(fixed - float_pred)
         print(f"{spec.leaf_bits:4d} {spec.leaf_scale:>11} {spec.delta_bits:3d}/{spec.delta_frac:<3d} "
               f"{leaf_mb:7.1f} {err:8.5f} {100 * (err / base - 1):+6.2f}% "

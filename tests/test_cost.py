@@ -139,16 +139,19 @@ def test_operation_counts_by_hand():
     c0, c1 = oc["cascades"]
     assert c0 == {"transform_macs": 14, "feature_macs": 30, "comparisons": 4, "leaf_adds": 12,
                   "image_reads": 5, "bytes_image": 5, "bytes_splits": 4 * (2 * 1 + 2),
-                  "bytes_leaves": 2 * 6 * 2, "bytes_pool": 5 * (1 + 2 * 2)}
+                  "bytes_leaves": 2 * 6 * 2, "bytes_leaf_exps": 0, "bytes_pool": 5 * (1 + 2 * 2)}
     assert c1 == {"transform_macs": 14, "feature_macs": 1800, "comparisons": 12,
                   "leaf_adds": 24, "image_reads": 300, "bytes_image": 300,
                   "bytes_splits": 12 * (2 * 2 + 2), "bytes_leaves": 4 * 6 * 2,
-                  "bytes_pool": 300 * (1 + 2 * 2)}
+                  "bytes_leaf_exps": 0, "bytes_pool": 300 * (1 + 2 * 2)}
     assert oc["total"] == {"transform_macs": 28, "feature_macs": 1830, "comparisons": 16,
                            "leaf_adds": 36, "image_reads": 305, "bytes_image": 305,
-                           "bytes_splits": 88, "bytes_leaves": 72, "bytes_pool": 1525,
-                           "output_macs": 6}
+                           "bytes_splits": 88, "bytes_leaves": 72, "bytes_leaf_exps": 0,
+                           "bytes_pool": 1525, "output_macs": 6}
     assert set(oc["total"]) == set(est_mod.OP_KEYS) | {"output_macs"}
+    # per-leaf shifts of 4 bits: one byte per tree
+    with_exps = operation_counts(3, [(2, 2, 5), (4, 3, 300)], Widths(leaf_exponent_bits=4))
+    assert [c["bytes_leaf_exps"] for c in with_exps["cascades"]] == [2, 4]
 
 
 def test_operation_counts_widths_and_single_landmark():
@@ -210,11 +213,12 @@ def test_small_estimate_by_hand():
     assert e.cycles["transform"] == 8 // 4 + 12
     assert e.cycles["features"] == math.ceil(10 / (16 / lat_ddr)) + 20 + lat_ddr == 142
     walk, add = 4 * (2 * 3 + 1), 4 * (4 + (1 + 1 + 1 + 1))
-    assert e.cycles["trees"] == walk + add == 60
+    update = 2 * (4 + 1 + 1 + 1)                         # clear and add the 2N leaf sums
+    assert e.cycles["trees"] == walk + add + update == 74
     assert e.cycles["output"] == 2 + 7
-    assert e.total_cycles == 5 + 14 + 142 + 60 + 9 == 230
-    assert math.isclose(e.latency_ms, 230 / 300e3)
-    assert math.isclose(e.faces_per_second, 300e6 / 230)
+    assert e.total_cycles == 5 + 14 + 142 + 74 + 9 == 244
+    assert math.isclose(e.latency_ms, 244 / 300e3)
+    assert math.isclose(e.faces_per_second, 300e6 / 244)
     mem = {m["name"]: m for m in e.memories}
     assert (mem["leaves"]["width_bits"], mem["leaves"]["depth"], mem["leaves"]["bram18"]) \
         == (16, 4 * 4 * 4, 1)
@@ -234,8 +238,8 @@ def test_small_estimate_by_hand():
                  HLSDesign(leaf_storage="bram", tree_schedule="pipelined",
                            image_storage="onchip"), "zcu104")
     assert p.cycles["features"] == 10 + 20
-    assert p.cycles["trees"] == 4 * 2 + (2 * 3 + 1 + 1)
-    assert p.total_cycles == 5 + 14 + 30 + 16 + 9
+    assert p.cycles["trees"] == 4 * 2 + (2 * 3 + 1 + 1) + 2 * (1 + 1 + 1 + 1)
+    assert p.total_cycles == 5 + 14 + 30 + 24 + 9
     mem = {m["name"]: m for m in p.memories}
     assert (mem["leaves"]["width_bits"], mem["leaves"]["depth"], mem["leaves"]["bram18"]) \
         == (64, 16, 2)

@@ -81,12 +81,18 @@ CASES = {
     "one-landmark": (dict(n_landmarks=1, n_cascades=2, n_trees=3, depth=1, pool_size=5), {}, {}),
     "68-landmarks-leaf8": (dict(n_landmarks=68, n_cascades=2, n_trees=6, depth=3, pool_size=30),
                            dict(leaf_bits=8), dict(trees_in_parallel=4)),
+    "per-cascade-ddr": (dict(n_landmarks=6, n_cascades=2, n_trees=7, depth=3, pool_size=12),
+                        dict(leaf_scale="per_cascade", leaf_bits=12),
+                        dict(leaf_storage="ddr", trees_in_parallel=4)),
+    "per-leaf-exp2-ddr": (dict(n_landmarks=4, n_cascades=2, n_trees=9, depth=2, pool_size=10),
+                          dict(leaf_exp_bits=2, leaf_bits=6), dict(leaf_storage="ddr")),
     "depths-1-to-5-wrap": (dict(n_landmarks=5, n_cascades=5, n_trees=4, pool_size=12,
                                 depths=[1, 2, 3, 4, 5]), dict(acc_overflow="wrap"), {}),
     "leaf12-per-model-24bit": (dict(n_landmarks=3, n_cascades=3, n_trees=7, depth=5,
                                     pool_size=9),
                                dict(leaf_bits=12, leaf_scale="per_model", shape_bits=24,
-                                    shape_frac=20, coef_frac=20, delta_frac=14, out_frac=4),
+                                    shape_frac=20, coef_bits=24, coef_frac=20, delta_frac=14,
+                                    out_frac=4),
                                dict(leaf_storage="ddr", trees_in_parallel=3)),
     "16bit-wrap": (dict(n_landmarks=2, n_cascades=3, n_trees=5, depth=2, pool_size=8),
                    dict(shape_bits=16, shape_frac=12, mean_frac=12, coef_bits=16, coef_frac=12,
@@ -98,11 +104,15 @@ CASES = {
     "saturating-64bit-steps": (dict(n_landmarks=4, n_cascades=3, n_trees=8, depth=3,
                                     pool_size=10, depths=[3, 1, 4]),
                                dict(leaf_bits=16), dict(trees_in_parallel=8)),
+    "saturating-per-cascade": (dict(n_landmarks=4, n_cascades=2, n_trees=8, depth=3,
+                                    pool_size=10), dict(leaf_scale="per_cascade"),
+                               dict(trees_in_parallel=2)),
     "saturating-20bit": (dict(n_landmarks=6, n_cascades=2, n_trees=10, depth=2, pool_size=11),
                          dict(shape_bits=20, shape_frac=16, coef_frac=16, delta_frac=12,
                               leaf_bits=12), {}),
     "saturating-32bit-steps": (dict(n_landmarks=5, n_cascades=2, n_trees=40, depth=2,
-                                    pool_size=10), {}, dict(trees_in_parallel=5)),
+                                    pool_size=10), dict(leaf_scale="per_cascade"),
+                               dict(trees_in_parallel=5)),
     "leaf-sum-64bit": (dict(n_landmarks=3, n_cascades=2, n_trees=1200, depth=1, pool_size=10),
                        dict(leaf_bits=24), dict(trees_in_parallel=4)),
     "coef-saturates": (dict(n_landmarks=7, n_cascades=3, n_trees=4, depth=3, pool_size=15),
@@ -110,7 +120,8 @@ CASES = {
 }
 #: leaf scale of the saturating cases, and whether every cascade's leaf sum fits 32 bits (the
 #: kernel's int32_t or int64_t leaf_sum_t)
-SATURATING = {"saturating-64bit-steps": (600.0, True), "saturating-20bit": (150.0, True),
+SATURATING = {"saturating-64bit-steps": (600.0, False), "saturating-per-cascade": (600.0, True),
+              "saturating-20bit": (150.0, True),
               "saturating-32bit-steps": (60.0, True), "leaf-sum-64bit": (600.0, False)}
 
 
@@ -242,8 +253,8 @@ def test_arguments_are_validated(tmp_path, small_fixed):
     with pytest.raises(ExportError, match="FixedERT"):
         export_hls(random_model(0), tmp_path / "x")
     with pytest.raises(ConfigError, match="must be at least coef_frac"):  # a negative shift
-        QuantSpec(shape_frac=8, mean_frac=8, coef_frac=20, recip_frac=8, delta_frac=8,
-                  out_frac=0)
+        QuantSpec(shape_frac=8, mean_frac=8, coef_bits=27, coef_frac=20, recip_frac=8,
+                  delta_frac=8, out_frac=0)
     assert not (tmp_path / "x").exists()
 
 

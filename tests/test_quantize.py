@@ -16,7 +16,8 @@ def test_spec_defaults_yaml_round_trip_and_errors(tmp_path):
     spec.save(path)
     assert QuantSpec.load(path) == spec
     for text, message in [("leaf_bits: 40\n", "leaf_bits = 40 is outside its allowed range"),
-                          ("leaf_scale: per_tree\n", "leaf_scale must be one of per_cascade"),
+                          ("leaf_scale: per_tree\n",
+                           "leaf_scale must be one of per_leaf, per_cascade"),
                           ("leaf_bit: 8\n", "unknown field 'leaf_bit'; known fields: "),
                           ("leaf_bits: '8'\n", "leaf_bits must be an integer"),
                           ("shape_frac: 29\nshape_bits: 30\n", "must leave at least 2"),
@@ -90,14 +91,36 @@ def reference_emulate(fixed, image, box):
                 a, b = cas.split_idx[t, i]
                 i = 2 * i + 1 if pixel[a] - pixel[b] > cas.thresh_q[t, i] else 2 * i + 2
             leaf = cas.leaves_q[t, i - n_split]
+            e = 0 if cas.leaf_exp is None else int(cas.leaf_exp[t, i - n_split])
             for v in range(2 * n):
-                leaf_sum[v] += int(leaf[v])
+                leaf_sum[v] += int(leaf[v]) << e
         for j in range(n):
             for axis in range(2):
                 step = leaf_sum[2 * j + axis] << cas.leaf_shift
                 cur[j][axis] = over(cur[j][axis] + step, spec.shape_bits)
     return [[wrapped(((left << s) + w * x) >> (s - o), 32),
              wrapped(((top << s) + h * y) >> (s - o), 32)] for x, y in cur]
+
+
+def test_per_leaf_scales_keep_every_leaf_within_half_its_own_step():
+    model = random_model(3, n_landmarks=5, n_cascades=2, n_trees=20, depth=3)
+    rng = np.random.default_rng(0)
+    for cas in model.cascades:  # leaves over five decades, some exactly zero
+        cas.leaves *= (10.0 ** rng.uniform(-5, 0, cas.leaves.shape[:2]))[:, :, None]
+        cas.leaves[0, 0] = 0
+    spec = QuantSpec(leaf_bits=10, leaf_exp_bits=3)
+    fixed = quantize_ert(model, spec)
+    coarse = quantize_ert(model, QuantSpec(leaf_bits=10, leaf_scale="per_cascade"))
+    for cas, fc, cc in zip(model.cascades, fixed.cascades, coarse.cascades):
+        assert np.abs(fc.leaves_q).max() <= 511 and fc.leaf_exp.min() >= 0
+        assert fc.leaf_exp.max() <= 7 and fc.leaf_exp.shape == cas.leaves.shape[:2]
+        assert fc.leaf_exp.max() == 7  # the small leaves use the whole shift range
+        value = fc.leaves_q.astype(float) * 2.0 ** (fc.leaf_exp[:, :, None] - fc.leaf_frac)
+        step = 2.0 ** (fc.leaf_exp - fc.leaf_frac)                 # each leaf's own step
+        assert (np.abs(value - cas.leaves).max(axis=2) <= step / 2 * (1 + 1e-9)).all()
+        assert np.array_equal(fc.leaf_values, fc.leaves_q << fc.leaf_exp[:, :, None])
+        per_cascade = cc.leaves_q * 2.0 ** -cc.leaf_frac
+        assert np.abs(value - cas.leaves).mean() < np.abs(per_cascade - cas.leaves).mean() / 4
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -166,10 +189,10 @@ def shared_68(dlib_faces, dlib_model_path):
 
 @pytest.mark.parametrize("kwargs,bound", [
     # measured on the 43 shared faces: relative NME increase of the fixed-point predictor
-    (dict(leaf_bits=24, delta_bits=24, delta_frac=22), 0.005),   # measured -0.02 %
-    (dict(leaf_bits=18, delta_bits=24, delta_frac=22), 0.02),    # measured +0.70 %
-    (dict(leaf_bits=16), 0.06),                                  # measured +3.62 %
-    (dict(leaf_bits=12), 0.14),                                  # measured +10.5 %
+    (dict(), 0.01),                                              # measured +0.53 % (the goal)
+    (dict(leaf_bits=12), 0.05),                                  # measured +3.47 %
+    (dict(leaf_bits=16, leaf_scale="per_cascade"), 0.05),        # measured +3.72 %
+    (dict(leaf_bits=24, leaf_scale="per_cascade"), 0.006),       # measured +0.34 %
 ])
 def test_quantization_cost_on_the_68_point_model(shared_68, kwargs, bound):
     from hwcodesign.ert.metrics import nme

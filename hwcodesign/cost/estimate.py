@@ -78,7 +78,7 @@ IMAGE_STORAGES = ("ddr", "onchip")
 TREE_SCHEDULES = ("sequential", "pipelined")
 DDR_PORT_BITS = (32, 64, 128, 256, 512)
 OP_KEYS = ("transform_macs", "feature_macs", "comparisons", "leaf_adds", "image_reads",
-           "bytes_image", "bytes_splits", "bytes_leaves", "bytes_pool")
+           "bytes_image", "bytes_splits", "bytes_leaves", "bytes_leaf_exps", "bytes_pool")
 
 
 # ----------------------------------------------------------------------------- small helpers
@@ -153,6 +153,7 @@ class Widths:
     similarity coefficients.  Pixels are uint8."""
 
     leaf_bits: int = 16
+    leaf_exponent_bits: int = 0     # per-leaf shifts (QuantSpec per_leaf scales); 0 = none
     delta_bits: int = 16
     threshold_bits: int = 9
     shape_bits: int = 32
@@ -160,7 +161,8 @@ class Widths:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            _int("widths", f.name, getattr(self, f.name), 1, 64)
+            low = 0 if f.name == "leaf_exponent_bits" else 1
+            _int("widths", f.name, getattr(self, f.name), low, 64)
 
     @classmethod
     def from_mapping(cls, values) -> "Widths":
@@ -342,7 +344,8 @@ def operation_counts(n_landmarks: int, cascades, widths=None) -> dict:
     Per cascade (T trees of depth d, pool P, N landmarks; multiplies count as MACs):
     transform_macs = 4N + 2 (0 if N == 1), feature_macs = 6P, comparisons = T*d,
     leaf_adds = T*2N, image_reads = bytes_image = P, bytes_splits = T*d*(2*index_bytes(P) +
-    ceil(threshold_bits/8)), bytes_leaves = T*2N*ceil(leaf_bits/8), bytes_pool =
+    ceil(threshold_bits/8)), bytes_leaves = T*2N*ceil(leaf_bits/8), bytes_leaf_exps =
+    T*ceil(leaf_exponent_bits/8) (the per-leaf shifts, kept on chip), bytes_pool =
     P*(index_bytes(N) + 2*ceil(delta_bits/8)).  The total adds output_macs = 2N.
     """
     dims = ModelDims(n_landmarks, cascades)
@@ -360,6 +363,7 @@ def operation_counts(n_landmarks: int, cascades, widths=None) -> dict:
             "bytes_image": p,
             "bytes_splits": t * d * split_bytes,
             "bytes_leaves": t * 2 * n * _bytes_of(w.leaf_bits),
+            "bytes_leaf_exps": t * _bytes_of(w.leaf_exponent_bits),
             "bytes_pool": p * (index_bytes(n) + 2 * _bytes_of(w.delta_bits)),
         })
     total = {k: sum(c[k] for c in per) for k in OP_KEYS}
@@ -557,6 +561,9 @@ def _memories(dims: ModelDims, w: Widths, design: HLSDesign, storage: str) -> li
     mems = [
         leaves,
         splits,
+        *([entry("leaf_exps", "bram", w.leaf_exponent_bits,
+                 ((-(-t // lanes) * (1 << d), min(lanes, t)) for t, d, _ in dims.cascades))]
+          if w.leaf_exponent_bits else []),
         entry("leaf_index", "bram", LEAF_INDEX_BITS,
               ((-(-t // lanes), min(lanes, t)) for t, _, _ in dims.cascades)),
         entry("pool", "bram", pool_w,
@@ -593,13 +600,18 @@ def _logic(dims: ModelDims, w: Widths, design: HLSDesign, storage: str) -> tuple
     mux = -(-n // 4) if regs else 0        # LUT6s per bit of an N:1 mux (4:1 per LUT6)
     ports, lm = design.pixel_ports, -(-design.transform_macs_per_cycle // 4)
     ddr_leaves, ddr_image = storage == "ddr", design.image_storage == "ddr"
-    lane_adds = vpc * s * 2 * lanes        # add + saturate per lane value (a chain of L)
+    t_max = max(t for t, _, _ in dims.cascades)
+    sum_bits = w.leaf_bits + (1 << w.leaf_exponent_bits) - 1 + index_bits(t_max) + 1
+    # per value: an adder tree of L lanes at the leaf sums' width, one saturating add to the shape
+    lane_adds = vpc * (lanes * sum_bits + 2 * s)
     luts = {
         "control": BASE_LUTS + (M_AXI_LUTS if ddr_leaves else 0),
         "transform": copies * (lm * 2 * s * mux + 4 * s) if n > 1 else 0,
         "features": copies * ports * (2 * s * mux + 5 * s + 4 * IMAGE_COORD_BITS),
         "trees": copies * lanes * (3 * (w.threshold_bits + 1) + 2 * d_max + 16),
-        "accumulate": copies * lane_adds,
+        "accumulate": copies * lane_adds
+        # a barrel shifter per lane value for the per-leaf shifts
+        + copies * lanes * vpc * w.leaf_bits * w.leaf_exponent_bits // 2,
         "output": 2 * s * mux + 2 * s,
     }
     ffs = {
@@ -656,9 +668,10 @@ def _cycles(dims: ModelDims, w: Widths, design: HLSDesign, storage: str, clock_m
             c["ddr_transfer"] = math.ceil(t * row_bytes / ddr["bytes_per_cycle"])
         if design.tree_schedule == "sequential":
             # walk: per group of L trees, d dependent levels; then per group, add the leaves,
-            # vpc values per lane per cycle, the L lanes' additions chained in one iteration
+            # vpc values per lane per cycle, the L lanes' leaves summed by an adder tree
             walk = groups * (d * LEVEL_LATENCY + LOOP_OVERHEAD)
-            add_fill = READ_LATENCY + used * ADD_LATENCY + 1 + LOOP_OVERHEAD
+            add_fill = (READ_LATENCY + ADD_LATENCY * (1 + math.ceil(math.log2(used))) + 1
+                        + LOOP_OVERHEAD)
             if ddr is None:
                 add = groups * (chunks + add_fill)
             else:
@@ -677,6 +690,8 @@ def _cycles(dims: ModelDims, w: Widths, design: HLSDesign, storage: str, clock_m
             else:
                 burst = math.ceil(used * row_bytes / ddr["bytes_per_cycle"])
                 c["trees"] = groups * (ii + ddr["latency_cycles"] + burst) + fill
+        # clear the leaf sums, and add them (<< shift, saturated) to the shape: 2N values each
+        c["trees"] += 2 * (chunks + READ_LATENCY + ADD_LATENCY + LOOP_OVERHEAD)
         c["total"] = c["transform"] + c["features"] + c["trees"]
         per.append(c)
     cycles = {

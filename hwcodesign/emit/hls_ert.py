@@ -51,9 +51,10 @@ _INT32 = (-(1 << 31), (1 << 31) - 1)
 #: Names the generated kernel, testbench and C driver define beside the top function: a top
 #: function of one of these names would clash with them (c_identifier appends ``_id``).
 KERNEL_NAMES = frozenset("""
-    cascade similarity accumulate leaf_sum_t Box Reader put_u32 fail leaf_table
+    cascade similarity accumulate leaf_sum_t shift_leaf Box Reader put_u32 fail leaf_table
+    free_leaf_table HUGE_PAGE
     hwc_predict hwc_set_leaves hwc_n_landmarks shape_t fq_t delta_t leaf_t thresh_t
-    pool_idx_t landmark_idx_t
+    pool_idx_t landmark_idx_t leaf_exp_t
 """.split())
 
 
@@ -142,12 +143,14 @@ def padded_trees(n_trees: int, trees_in_parallel: int) -> int:
 
 
 def _padded(cas, factor: int):
-    """(split_idx, thresh_q, leaves_q) of a cascade padded with zero-leaf trees."""
+    """(split_idx, thresh_q, leaves_q, leaf_exp or None) of a cascade padded with zero-leaf
+    trees."""
     extra = padded_trees(cas.n_trees, factor) - cas.n_trees
     if not extra:
-        return cas.split_idx, cas.thresh_q, cas.leaves_q
+        return cas.split_idx, cas.thresh_q, cas.leaves_q, cas.leaf_exp
     pad = lambda a: np.concatenate([a, np.zeros((extra,) + a.shape[1:], a.dtype)])  # noqa: E731
-    return pad(cas.split_idx), pad(cas.thresh_q), pad(cas.leaves_q)
+    return (pad(cas.split_idx), pad(cas.thresh_q), pad(cas.leaves_q),
+            None if cas.leaf_exp is None else pad(cas.leaf_exp))
 
 
 def leaf_table(fixed: FixedERT, trees_in_parallel: int = 1) -> np.ndarray:
@@ -275,7 +278,13 @@ def _types(fixed: FixedERT, ap_types: bool) -> dict[str, tuple[int, bool]]:
         "thresh_t": (spec.threshold_bits, True),
         "pool_idx_t": (max(1, (pool - 1).bit_length()), False),
         "landmark_idx_t": (max(1, (fixed.n_landmarks - 1).bit_length()), False),
+        **({"leaf_exp_t": (spec.leaf_exponent_bits, False)} if _has_exps(fixed) else {}),
     }
+
+
+def _has_exps(fixed: FixedERT) -> bool:
+    """Whether the leaves carry per-leaf shifts (``per_leaf`` leaf scales)."""
+    return any(c.leaf_exp is not None for c in fixed.cascades)
 
 
 _TYPE_DOC = {
@@ -286,6 +295,7 @@ _TYPE_DOC = {
     "thresh_t": "split thresholds, integer pixel differences",
     "pool_idx_t": "index into a cascade's feature pool",
     "landmark_idx_t": "index of a landmark",
+    "leaf_exp_t": "per-leaf left shift to the cascade's leaf fraction",
 }
 
 
@@ -387,7 +397,7 @@ def _merge(base: dict, extra: dict, where: str = "") -> dict:
 
 def _cascade_data(i: int, cas, spec, ddr: bool, offset: int, factor: int) -> str:
     n2 = cas.leaves_q.shape[2]
-    split_idx, thresh_q, leaves_q = _padded(cas, factor)
+    split_idx, thresh_q, leaves_q, leaf_exp = _padded(cas, factor)
     padded = len(split_idx)
     head = (f"\n// ---- cascade {i}: {cas.n_trees} trees of depth {cas.depth}, "
             f"{cas.feature_pool_size} feature-pool pixels; leaves Q{cas.leaf_frac}, "
@@ -420,6 +430,10 @@ def _cascade_data(i: int, cas, spec, ddr: bool, offset: int, factor: int) -> str
     if not ddr:
         arrays.append(("leaf_t", f"C{i}_LEAF[C{i}_TREES][1 << C{i}_DEPTH][2 * N_LANDMARKS]",
                        leaves_q, f"per tree and leaf: the 2N = {n2} shape increments"))
+    if leaf_exp is not None:
+        arrays.append(("leaf_exp_t", f"C{i}_LEAF_EXP[C{i}_TREES][1 << C{i}_DEPTH]", leaf_exp,
+                       "per tree and leaf: its left shift to Q leaf_frac (per-leaf scales; on "
+                       "chip also when the leaves are in DDR)"))
     text = head + "\n".join(lines) + "\n"
     for ctype, decl, values, doc in arrays:
         if doc:
@@ -433,8 +447,10 @@ def _cascade_call(i: int, cas, storage: str, factor: int) -> str:
              f"{cas.feature_pool_size} pool pixels"]
     if storage != "ddr":
         lines.append(f"#pragma HLS BIND_STORAGE variable=C{i}_LEAF type=rom_2p impl={storage}")
+    exps = cas.leaf_exp is not None
     if factor > 1:
-        arrays = [f"C{i}_SPLIT_A", f"C{i}_SPLIT_B", f"C{i}_THRESH"]
+        arrays = [f"C{i}_SPLIT_A", f"C{i}_SPLIT_B", f"C{i}_THRESH"] + ([f"C{i}_LEAF_EXP"] if exps
+                                                                       else [])
         if storage != "ddr":
             arrays.append(f"C{i}_LEAF")
         lines += [f"#pragma HLS ARRAY_PARTITION variable={a} type=cyclic factor={factor} dim=1"
@@ -446,7 +462,8 @@ def _cascade_call(i: int, cas, storage: str, factor: int) -> str:
     else:
         leaf = f"C{i}_LEAF"
     lines.append(f"    cascade<{targs}>(\n        C{i}_ANCHOR, C{i}_DELTA_X, C{i}_DELTA_Y, "
-                 f"C{i}_SPLIT_A, C{i}_SPLIT_B, C{i}_THRESH, {leaf}, image, box, cur);")
+                 f"C{i}_SPLIT_A, C{i}_SPLIT_B, C{i}_THRESH, {leaf}, "
+                 f"{f'C{i}_LEAF_EXP, ' if exps else ''}image, box, cur);")
     return "\n".join(lines) + "\n"
 
 
@@ -628,9 +645,21 @@ def _data(e: _Export) -> str:
     }, "data.h.tmpl")
 
 
-_LEAF_SUM_STD = ("template <int BITS>\n"
-                 "using leaf_sum_t = typename std::conditional<(BITS <= 32), int32_t, int64_t>::type;")
-_LEAF_SUM_AP = "template <int BITS>\nusing leaf_sum_t = ap_int<BITS>;"
+_LEAF_SUM_STD = (
+    "template <int BITS>\n"
+    "using leaf_sum_t = typename std::conditional<(BITS <= 32), int32_t, int64_t>::type;\n\n"
+    "// v << s, for a per-leaf shift that the exporter proved to stay within T: shifted\n"
+    "// unsigned, so that no signed shift is undefined (the conversion back is modulo 2^N, as\n"
+    "// GCC, Clang and Vitis HLS define it).\n"
+    "template <typename T>\n"
+    "static inline T shift_leaf(T v, int s) {\n"
+    "    return static_cast<T>(static_cast<typename std::make_unsigned<T>::type>(v) << s);\n"
+    "}")
+_LEAF_SUM_AP = ("template <int BITS>\nusing leaf_sum_t = ap_int<BITS>;\n\n"
+                "// v << s, for a per-leaf shift that the exporter proved to stay within v's\n"
+                "// type.\n"
+                "template <int BITS>\n"
+                "static inline ap_int<BITS> shift_leaf(ap_int<BITS> v, int s) { return v << s; }")
 
 
 def _kernel(e: _Export) -> str:
@@ -657,6 +686,13 @@ def _kernel(e: _Export) -> str:
     return render(template("ert/kernel.cpp.tmpl"), {
         **e.common(), **leaf, "banner": e.banner("//", f"{e.ident}.cpp: the kernel"),
         "leaf_sum_type": (_LEAF_SUM_AP if e.ap_types else _LEAF_SUM_STD),
+        "exp_param": (",\n                    const leaf_exp_t leaf_exp[TREES][1 << DEPTH]"
+                      if _has_exps(e.fixed) else ""),
+        "leaf_term": (("shift_leaf(static_cast<leaf_sum_t<SUM_BITS>>(" + leaf["leaf_read"]
+                       + "),\n                                "
+                       "static_cast<int>(leaf_exp[t][leaf_of[t]]))")
+                      if _has_exps(e.fixed)
+                      else "static_cast<leaf_sum_t<SUM_BITS>>(" + leaf["leaf_read"] + ")"),
         "leaf_of_partition": (f"\n#pragma HLS ARRAY_PARTITION variable=leaf_of type=cyclic "
                               f"factor={e.factor} dim=1" if e.factor > 1 else ""),
         "interface_pragmas": "\n".join(interface),

@@ -31,10 +31,14 @@ For each cascade:
         pixel[j] = image[py][px] if 0 <= px < width and 0 <= py < height else 0
 
   3. for each tree: from node 0, go to 2i+1 if pixel[idx1] - pixel[idx2] > thresh_q[i] else
-     2i+2, for depth levels; then, for every coordinate, the chosen leaves of all the cascade's
-     trees are summed exactly (``leaf_sum``, an integer of ``leaf_sum_bits``: no sum of one
-     leaf per tree can need more, so the trees may be added in any order) and the shape takes
-     them once: ``cur = acc_overflow(cur + (leaf_sum << leaf_shift), shape_bits)``.
+     2i+2, for depth levels; its leaf is ``leaf_q << leaf_exp`` (Q leaf_frac; ``leaf_exp`` is 0
+     except with per_leaf scales, where each leaf vector has its own).  Then, per coordinate,
+     the chosen leaves of all the cascade's trees are summed exactly into ``leaf_sum``, an
+     integer of ``leaf_sum_bits`` (no sum of one leaf per tree needs more, so the trees may be
+     added in any order), and the shape takes the sum once::
+
+        cur = acc_overflow(cur + (leaf_sum << leaf_shift), shape_bits)
+
 Finally, in image pixels (Q O)::
 
         out_x = ((left << S) + w * cur_x) >> (S - O),  out_y likewise with top, h.
@@ -90,13 +94,22 @@ class FixedCascade:
     leaves_q: np.ndarray        # (T, L, 2N) int64, Q leaf_frac
     leaf_frac: int              # fractional bits of this cascade's leaves
     leaf_shift: int             # shape_frac - leaf_frac
+    leaf_exp: np.ndarray | None = None  # (T, L) int64 per-leaf left shifts (per_leaf scales)
+
+    @property
+    def leaf_values(self) -> np.ndarray:
+        """(T, L, 2N) the leaves at Q leaf_frac: ``leaves_q << leaf_exp`` (cached)."""
+        if getattr(self, "_leaf_values", None) is None:
+            self._leaf_values = (self.leaves_q if self.leaf_exp is None
+                                 else self.leaves_q << self.leaf_exp[:, :, None])
+        return self._leaf_values
 
     @property
     def leaf_bound(self) -> np.ndarray:
         """(2N,) per coordinate, the sum over trees of the largest leaf magnitude: no face's
         running sum over this cascade moves further (cached; the leaves are not changed)."""
         if getattr(self, "_leaf_bound", None) is None:
-            self._leaf_bound = np.abs(self.leaves_q).max(axis=1).sum(axis=0)
+            self._leaf_bound = np.abs(self.leaf_values).max(axis=1).sum(axis=0)
         return self._leaf_bound
 
     @property
@@ -159,6 +172,30 @@ def leaf_fracs(model: ERTModel, spec: QuantSpec) -> list[int]:
     return fracs
 
 
+def _per_leaf(leaves: np.ndarray, spec: QuantSpec) -> tuple[np.ndarray, np.ndarray, int]:
+    """Block floating point for one cascade's leaves (T, L, 2N): the cascade's Q frac F and,
+    per leaf vector, a mantissa of leaf_bits and a shift e < 2^leaf_exp_bits with value
+    mantissa << e at Q F.  Each leaf gets the most fractional bits (F - e) that hold its own
+    largest value; F is the most that every leaf can reach within the shift range, at most
+    shape_frac."""
+    limit = (1 << (spec.leaf_bits - 1)) - 1
+    max_exp = (1 << spec.leaf_exp_bits) - 1
+    peak = np.abs(leaves.astype(np.float64)).max(axis=2)                    # (T, L)
+    with np.errstate(divide="ignore"):
+        own = np.floor(np.log2((limit - 0.5) / peak))                    # +inf for zero leaves
+    own = np.minimum(own, spec.shape_frac)
+    # the float estimate may be off by one at a power of two: step down where it overflows
+    while True:
+        over = peak * np.exp2(own) > limit - 0.5
+        if not over.any():
+            break
+        own[over] -= 1
+    frac = int(min(spec.shape_frac, own.min() + max_exp)) if own.size else spec.shape_frac
+    exp = (frac - np.minimum(own, frac)).astype(np.int64)                  # 0 .. max_exp
+    mantissa = np.rint(leaves.astype(np.float64) * np.exp2(frac - exp)[:, :, None])
+    return mantissa.astype(np.int64), exp, frac
+
+
 def quantize_ert(model: ERTModel, spec: QuantSpec | None = None) -> FixedERT:
     """Quantize a float model to the integers of ``spec``; raise ConfigError naming the field
     whose width cannot hold the model's values."""
@@ -193,12 +230,18 @@ def quantize_ert(model: ERTModel, spec: QuantSpec | None = None) -> FixedERT:
         thresh = np.nan_to_num(thresh, nan=t_hi, posinf=t_hi, neginf=t_lo)
         # pixel differences lie in [-255, 255]: clipping to [-256, 255] keeps every decision
         thresh_q = np.clip(thresh, max(t_lo, -256), min(t_hi, 255)).astype(np.int64)
-        leaves_q = _quantize(cas.leaves, frac) if frac >= 0 else \
-            np.rint(cas.leaves.astype(np.float64) / float(1 << -frac)).astype(np.int64)
+        leaf_exp = None
+        if spec.leaf_scale == "per_leaf":
+            leaves_q, leaf_exp, frac = _per_leaf(cas.leaves, spec)
+        elif frac >= 0:
+            leaves_q = _quantize(cas.leaves, frac)
+        else:
+            leaves_q = np.rint(cas.leaves.astype(np.float64) / float(1 << -frac)).astype(np.int64)
         cascades.append(FixedCascade(
             anchor_idx=cas.anchor_idx.astype(np.int64), deltas_q=deltas_q,
             split_idx=cas.split_idx.astype(np.int64), thresh_q=thresh_q,
-            leaves_q=sat(leaves_q, spec.leaf_bits), leaf_frac=frac, leaf_shift=s - frac))
+            leaves_q=sat(leaves_q, spec.leaf_bits), leaf_frac=frac, leaf_shift=s - frac,
+            leaf_exp=leaf_exp))
         if cascades[-1].leaf_sum_bits + cascades[-1].leaf_shift > 62:
             raise ConfigError(f"quant spec: cascade {c}'s leaf sum << {s - frac} would need more "
                               "than 62 bits; lower shape_frac or leaf_bits")

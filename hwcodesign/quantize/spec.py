@@ -26,11 +26,12 @@ _RANGES = {
     "delta_bits": (4, 24),
     "delta_frac": (2, 22),
     "leaf_bits": (4, 24),
+    "leaf_exp_bits": (1, 5),
     "threshold_bits": (9, 16),
     "out_frac": (0, 16),
 }
 _CHOICES = {
-    "leaf_scale": ("per_cascade", "per_model"),
+    "leaf_scale": ("per_leaf", "per_cascade", "per_model"),
     "acc_overflow": ("saturate", "wrap"),
 }
 
@@ -46,25 +47,31 @@ class QuantSpec:
     - ``recip_frac``: the precomputed reciprocal 1 / sum |mean - centroid|^2 (unsigned).
     - ``delta_*``: feature-pool offsets from their anchor landmark.
     - ``leaf_bits``: leaf values; their fractional bits are chosen per cascade or per model
-      (``leaf_scale``) as the most that hold the largest leaf, at most ``shape_frac``.
+      (``leaf_scale``) as the most that hold the largest leaf, at most ``shape_frac``.  With
+      ``per_leaf`` (block floating point) every leaf vector also stores a left shift of
+      ``leaf_exp_bits`` (unsigned) to its cascade's scale, so that small leaves keep all
+      ``leaf_bits`` significant bits; the kernel shifts a leaf as it adds it.
     - ``threshold_bits``: split thresholds, stored as the integer floor(t) (exact: pixel
       differences are integers) clipped to the pixel-difference range.
     - ``out_frac``: fractional bits of the output landmarks in image pixels (int32).
-    Pixels are uint8.  The defaults fit DSP48 multipliers (27 x 18 bits) and keep the sample
-    positions as precise as dlib's float32 (a coarser shape_frac flips pixel reads that lie
-    within a rounding error of a pixel boundary; ERT amplifies each flip).
+    Pixels are uint8.  The defaults fit DSP48 multipliers (27 x 18 bits: the feature offsets
+    take the 24-bit side, p and q the 18-bit one) and keep the sample positions as precise as
+    dlib's float32 (a coarser shape_frac or delta_frac flips pixel reads that lie within a
+    rounding error of a pixel boundary; ERT amplifies each flip).  16-bit leaves with per-leaf
+    shifts cost +0.5 % NME on dlib's 68-point model (``benchmarks/quant_cost.py``).
     """
 
     shape_bits: int = 32
     shape_frac: int = 28
     mean_frac: int = 24
-    coef_bits: int = 27
-    coef_frac: int = 25
+    coef_bits: int = 18
+    coef_frac: int = 16
     recip_frac: int = 24
-    delta_bits: int = 18
-    delta_frac: int = 16
+    delta_bits: int = 24
+    delta_frac: int = 22
     leaf_bits: int = 16
-    leaf_scale: str = "per_cascade"
+    leaf_scale: str = "per_leaf"
+    leaf_exp_bits: int = 4
     threshold_bits: int = 9
     acc_overflow: str = "saturate"
     out_frac: int = 8
@@ -103,6 +110,11 @@ class QuantSpec:
         if self.out_frac > self.shape_frac:
             raise ConfigError(f"quant spec: out_frac ({self.out_frac}) must not exceed "
                               f"shape_frac ({self.shape_frac})")
+
+    @property
+    def leaf_exponent_bits(self) -> int:
+        """Bits of each leaf's shift: ``leaf_exp_bits`` with ``per_leaf`` scales, else 0."""
+        return self.leaf_exp_bits if self.leaf_scale == "per_leaf" else 0
 
     @classmethod
     def from_mapping(cls, values, source: str = "quant spec") -> "QuantSpec":

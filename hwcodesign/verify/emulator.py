@@ -17,7 +17,7 @@ from ..ert.predictor import FaceBatch
 from ..quantize.fixed_ert import FixedERT, sat, wrap
 
 COUNTER_KEYS = ("transform_macs", "feature_macs", "comparisons", "leaf_adds", "image_reads",
-                "bytes_image", "bytes_splits", "bytes_leaves", "bytes_pool")
+                "bytes_image", "bytes_splits", "bytes_leaves", "bytes_leaf_exps", "bytes_pool")
 
 
 def index_bytes(count: int) -> int:
@@ -76,6 +76,7 @@ def emulate(fixed: FixedERT, images, boxes=None, counters: Counters | None = Non
     k = c_frac + d_frac - s
     rows = np.arange(faces)[:, None]
     leaf_bytes = (spec.leaf_bits + 7) // 8
+    exp_bytes = (spec.leaf_exponent_bits + 7) // 8  # 0 without per-leaf shifts
     for ci, cas in enumerate(fixed.cascades):
         count = dict.fromkeys(COUNTER_KEYS, 0)
         # 1. similarity from the mean shape to the current shape
@@ -129,13 +130,14 @@ def emulate(fixed: FixedERT, images, boxes=None, counters: Counters | None = Non
             count["comparisons"] += go_left.size
             count["bytes_splits"] += go_left.size * split_bytes
         leaf = node - n_split  # (B, T)
-        leaves = cas.leaves_q.reshape(t * (n_split + 1), 2 * n)
+        leaves = cas.leaf_values.reshape(t * (n_split + 1), 2 * n)
         flat_cur = cur.reshape(faces, 2 * n)
         chosen = leaf + (np.arange(t) * (n_split + 1))
         flat_cur = _accumulate(flat_cur, leaves, chosen, cas.leaf_shift, acc_bits,
                                spec.acc_overflow, cas.leaf_bound)
         count["leaf_adds"] += faces * t * 2 * n
         count["bytes_leaves"] += faces * t * 2 * n * leaf_bytes
+        count["bytes_leaf_exps"] += faces * t * exp_bytes
         cur = flat_cur.reshape(faces, n, 2)
         if counters is not None:
             counters.add(ci, count)

@@ -762,7 +762,10 @@ def _readme(e: _Export) -> str:
                           "count, then count signed values: the leaves of cascade 0, 1, ...,\n"
                           "  each tree after tree (padded with zero-leaf trees to a multiple of "
                           "trees_in_parallel),\n  leaf after leaf, 2N coordinates (x0, y0, ...); "
-                          "the `C<c>_LEAF_OFFSET` constants index it.\n" if e.ddr else ""),
+                          "the `C<c>_LEAF_OFFSET` constants index it"
+                          + (" (with per-leaf scales these are the mantissas; their shifts "
+                             "`C<c>_LEAF_EXP` are on chip, in the data header)"
+                             if _has_exps(e.fixed) else "") + ".\n" if e.ddr else ""),
     }, "README.md.tmpl")
 
 

@@ -98,8 +98,14 @@ def _config(root: Path) -> dict:
 def verify_project(project_dir: str | os.PathLike, *, target: str | None = None,
                    latency_budget_ms: float | None = None, mac_budget: int | None = None
                    ) -> VerifyReport:
-    """Run every check on an exported project (see the module notes)."""
+    """Run every check on an exported project (see the module notes); a convolution project
+    (``kind: conv_hls``) is checked by :func:`hwcodesign.verify.conv_project.verify_conv_project`."""
     root = Path(project_dir)
+    from .conv_project import is_conv_project, verify_conv_project
+
+    if is_conv_project(root):
+        return verify_conv_project(root, mac_budget=mac_budget,
+                                   latency_budget_ms=latency_budget_ms)
     config = _config(root)
     report = VerifyReport(root)
     try:

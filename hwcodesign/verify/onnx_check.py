@@ -1,0 +1,247 @@
+"""ONNX artifacts for GPUs: export with the checks recorded, and ``verify`` of a ``.onnx`` file.
+
+:func:`export_onnx_verified` builds a CNN from a :class:`~hwcodesign.emit.onnx_cnn.ModelRecipe`,
+exports it (float, or int8 QDQ calibrated on sample data), runs it in onnxruntime against the
+PyTorch model and records in the file's metadata how to rebuild that reference, the PyTorch
+MAC count per layer and the measured errors.
+
+:func:`verify_onnx` (``hwcodesign verify model.onnx --target jetson-orin-nano``) reports:
+
+- **onnx checker**: ``onnx.checker.check_model(full_check=True)`` and strict shape inference;
+- **cost = counts**: the MACs counted from the graph's nodes equal the PyTorch model's
+  count recorded at export (:func:`hwcodesign.cnn.stagewise.model_macs`), layer by layer;
+- **onnxruntime vs PyTorch**: when the export recorded a recipe, the reference is rebuilt
+  and both run on seeded inputs: relative error ``max |ort - torch| / max |torch|`` at most
+  :data:`FLOAT_TOLERANCE` for float graphs; for int8 graphs the error is reported (and the
+  check fails only on non-finite outputs);
+- **MACs** / **latency**: graph MACs and the roofline time within ``--mac-budget`` /
+  ``--latency-budget-ms``.
+
+and prints the per-layer roofline (:mod:`hwcodesign.cost.gpu_roofline`) with its assumptions.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ConfigError, ModelFormatError, VerifyError
+from .project import Check, VerifyReport
+
+__all__ = ["FLOAT_TOLERANCE", "OnnxVerifyResult", "relative_error", "run_onnxruntime",
+           "compare_with_torch", "export_onnx_verified", "verify_onnx", "reference_inputs"]
+
+#: Largest relative error of a float graph against PyTorch (the issue's 1e-4).
+FLOAT_TOLERANCE = 1e-4
+
+
+def relative_error(got, want) -> float:
+    """``max |got - want| / max |want|`` over all outputs (``max |got - want|`` when the
+    reference is all zeros)."""
+    num = max(float(np.max(np.abs(np.asarray(g, np.float64) - np.asarray(w, np.float64))))
+              for g, w in zip(got, want))
+    den = max(float(np.max(np.abs(np.asarray(w, np.float64)))) for w in want)
+    return num / den if den > 0 else num
+
+
+def run_onnxruntime(proto, x: np.ndarray, *, threads: int | None = 1) -> list[np.ndarray]:
+    """Outputs of ``proto`` on ``x`` with onnxruntime's CPU provider (batches of the graph's
+    batch size); one thread by default -- a correctness check, not a benchmark."""
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    opts.log_severity_level = 3
+    if threads is not None:
+        opts.intra_op_num_threads = opts.inter_op_num_threads = threads
+    session = ort.InferenceSession(proto.SerializeToString(), opts,
+                                   providers=["CPUExecutionProvider"])
+    inp = session.get_inputs()[0]
+    batch = inp.shape[0] if isinstance(inp.shape[0], int) else len(x)
+    if len(x) % batch:
+        raise ConfigError(f"{len(x)} inputs do not split into batches of {batch}")
+    parts = [session.run(None, {inp.name: x[i:i + batch]}) for i in range(0, len(x), batch)]
+    return [np.concatenate([p[k] for p in parts]) for k in range(len(parts[0]))]
+
+
+def _torch_outputs(model, x: np.ndarray) -> list[np.ndarray]:
+    import torch
+
+    with torch.no_grad():
+        out = model.eval()(torch.from_numpy(x))
+    outs = out if isinstance(out, (tuple, list)) else (out,)
+    return [o.numpy() for o in outs]
+
+
+def compare_with_torch(proto, model, x: np.ndarray) -> float:
+    """Relative error of onnxruntime's outputs against ``model``'s on ``x``."""
+    return relative_error(run_onnxruntime(proto, x), _torch_outputs(model, x))
+
+
+def reference_inputs(recipe_name: str, shape, n: int, seed: int = 0) -> np.ndarray:
+    """Seeded test inputs: uniform [0, 1) for the digits net (its images' range), uniform
+    [-1, 1) for MTCNN (its normalised pixels), standard normal otherwise."""
+    rng = np.random.default_rng(seed)
+    size = (n, *shape)
+    if recipe_name == "digits":
+        return rng.random(size, dtype=np.float32)
+    if recipe_name.startswith("mtcnn"):
+        return (2 * rng.random(size, dtype=np.float32) - 1).astype(np.float32)
+    return rng.standard_normal(size, dtype=np.float32)
+
+
+@dataclass
+class OnnxVerifyResult:
+    """What :func:`export_onnx_verified` wrote and measured."""
+
+    path: Path
+    proto: object
+    float_error: float
+    int8_error: float | None
+    torch_macs: int
+    graph_macs: int
+    roofline: object
+
+
+def export_onnx_verified(recipe, out_path: str | os.PathLike, *, target, batch: int = 1,
+                         int8: bool = False, calib: str | None = None,
+                         n_check: int = 4) -> OnnxVerifyResult:
+    """Build ``recipe``'s model, export it to ``out_path`` (int8 QDQ with ``int8``, calibrated
+    on ``calib``), check it against PyTorch and record the checks in its metadata."""
+    from ..cnn.stagewise import model_macs
+    from ..cost import load_target
+    from ..cost.gpu_roofline import graph_macs, roofline_onnx
+    from ..emit.onnx_cnn import (METADATA_KEY, build_cnn_model, export_cnn_onnx,
+                                 read_metadata, save_onnx)
+
+    t = load_target(target)
+    if t.kind != "gpu":
+        raise ConfigError(f"target {t.name!r} is a {t.kind}; ONNX export needs a GPU target "
+                          "(jetson-*)")
+    if int8 and not calib:
+        raise ConfigError("--int8 needs --calib DATA (a .npy/.npz of sample inputs, or "
+                          "'digits')")
+    if calib and not int8:
+        raise ConfigError("--calib applies to --int8 only")
+    model, shape = build_cnn_model(recipe)
+    total, per_layer = model_macs(model, shape)
+    proto = export_cnn_onnx(model, shape, batch=batch, metadata={
+        "recipe": recipe.to_dict(), "target": t.name, "torch_macs": per_layer,
+        "torch_macs_total": total})
+    counted = graph_macs(proto)
+    if sum(counted.values()) != batch * total:
+        raise VerifyError(f"graph MACs {sum(counted.values()):,} differ from the PyTorch "
+                          f"model's {batch} x {total:,}")
+    x = reference_inputs(recipe.name, shape, max(n_check // batch, 1) * batch, recipe.seed)
+    float_error = compare_with_torch(proto, model, x)
+    if not float_error <= FLOAT_TOLERANCE:
+        raise VerifyError(f"onnxruntime differs from PyTorch by {float_error:.3g} (relative), "
+                          f"more than {FLOAT_TOLERANCE:g}")
+    int8_error = None
+    checks = {"float_relative_error": float_error}
+    if int8:
+        from ..emit.onnx_int8 import load_calibration, quantize_int8
+
+        samples = load_calibration(calib, shape)
+        proto = quantize_int8(proto, samples)
+        n = len(samples) // batch * batch
+        int8_error = compare_with_torch(proto, model, samples[:n])
+        checks.update(int8_relative_error_on_calibration=int8_error,
+                      int8_calibration=str(calib), int8_calibration_samples=int(len(samples)))
+    meta = read_metadata(proto)
+    meta["checks_at_export"] = checks
+    for entry in proto.metadata_props:
+        if entry.key == METADATA_KEY:
+            entry.value = json.dumps(meta, sort_keys=True)
+    path = save_onnx(proto, out_path)
+    report = roofline_onnx(proto, t, precision="int8" if int8 else "fp16")
+    return OnnxVerifyResult(path, proto, float_error, int8_error, total,
+                            sum(counted.values()), report)
+
+
+def _load(path: Path):
+    import onnx
+
+    if not path.is_file():
+        raise VerifyError(f"{path}: no such ONNX file")
+    try:
+        return onnx.load(path)
+    except Exception as exc:  # noqa: BLE001 -- protobuf raises several types
+        raise ModelFormatError(f"{path}: not a readable ONNX model ({type(exc).__name__})") \
+            from None
+
+
+def verify_onnx(path: str | os.PathLike, *, target: str | None = None,
+                mac_budget: int | None = None, latency_budget_ms: float | None = None,
+                fusion: str = "none") -> tuple[VerifyReport, object]:
+    """Run the checks of the module notes on ``path``; returns (report, roofline report)."""
+    import onnx
+
+    from ..cost.gpu_roofline import graph_layers, roofline_onnx
+    from ..emit.onnx_cnn import ModelRecipe, build_cnn_model, read_metadata
+
+    root = Path(path)
+    proto = _load(root)
+    report = VerifyReport(root)
+    try:
+        proto = onnx.shape_inference.infer_shapes(proto, strict_mode=True, data_prop=True)
+        onnx.checker.check_model(proto, full_check=True)
+        report.checks.append(Check("onnx checker", True, f"opset "
+                                   f"{max(o.version for o in proto.opset_import if not o.domain)}"
+                                   ", full check and strict shape inference pass"))
+    except (onnx.checker.ValidationError, onnx.shape_inference.InferenceError) as exc:
+        report.checks.append(Check("onnx checker", False, str(exc).strip().splitlines()[0]))
+        return report, None
+    kind = {e.key: e.value for e in proto.metadata_props}.get("hwcodesign.kind", "")
+    if kind.startswith("ert"):  # written by hwcodesign.emit.onnx_ert: dynamic image sizes
+        report.checks[-1].detail += (f"; {kind} graph: the CNN checks (MAC counts, roofline, "
+                                     "PyTorch reference) do not apply")
+        return report, None
+    meta = read_metadata(proto)
+    int8 = any(n.op_type == "QuantizeLinear" for n in proto.graph.node)
+    target = target or meta.get("target")
+    if not target:
+        raise ConfigError(f"{root}: no target recorded; give --target (a jetson-* name)")
+    layers = graph_layers(proto, precision="int8" if int8 else "fp16", fusion=fusion)
+    graph = {w.name: w.macs for w in layers if w.macs}
+    total = sum(graph.values())
+    recorded = meta.get("torch_macs")
+    batch = int(meta.get("input_shape", [1])[0])
+    if isinstance(recorded, dict):
+        recorded = {k: batch * int(v) for k, v in recorded.items() if int(v)}
+        differ = sorted(set(graph) ^ set(recorded) |
+                        {k for k in graph if k in recorded and graph[k] != recorded[k]})
+        report.checks.append(Check(
+            "cost = counts", not differ,
+            f"graph MACs equal the PyTorch count in all {len(graph)} layers ({total:,})"
+            if not differ else f"differ in {', '.join(differ[:6])}"
+            f"{', ...' if len(differ) > 6 else ''}"))
+    recipe = meta.get("recipe")
+    if isinstance(recipe, dict):
+        try:
+            r = ModelRecipe(**recipe)
+        except TypeError as exc:
+            raise ModelFormatError(f"{root}: recorded recipe is malformed ({exc})") from None
+        model, shape = build_cnn_model(r)
+        x = reference_inputs(r.name, shape, max(4 // batch, 1) * batch, r.seed + 1)
+        err = compare_with_torch(proto, model, x)
+        if int8:
+            report.checks.append(Check("onnxruntime vs PyTorch (int8)", bool(np.isfinite(err)),
+                                       f"relative error {err:.4g} on {len(x)} seeded inputs "
+                                       "(reported; int8 has no tolerance)"))
+        else:
+            report.checks.append(Check("onnxruntime vs PyTorch", err <= FLOAT_TOLERANCE,
+                                       f"relative error {err:.3g} on {len(x)} seeded inputs, "
+                                       f"tolerance {FLOAT_TOLERANCE:g}"))
+    ok = mac_budget is None or total <= mac_budget
+    budget = "no budget" if mac_budget is None else f"budget {mac_budget:,}"
+    report.checks.append(Check("MACs", ok, f"{total:,} per batch (graph nodes), {budget}"))
+    roof = roofline_onnx(proto, target, precision="int8" if int8 else "fp16", fusion=fusion)
+    ok = latency_budget_ms is None or roof.time_ms <= latency_budget_ms
+    budget = "no budget" if latency_budget_ms is None else f"budget {latency_budget_ms:g} ms"
+    report.checks.append(Check("latency", ok, f"{roof.time_ms:.4f} ms roofline on {roof.target} "
+                               f"({roof.precision_used}), {budget}"))
+    return report, roof

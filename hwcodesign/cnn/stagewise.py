@@ -39,7 +39,8 @@ from .layers import _CodebookLayer
 from .macs import layer_table
 
 __all__ = ["StageRow", "StageReport", "StagewiseCompressor", "model_macs", "default_stages",
-           "plot_reports", "cmd_compress"]
+           "plot_reports", "cmd_compress", "read_checkpoint", "checkpoint_codebook",
+           "load_checkpoint"]
 
 CHECKPOINT_VERSION = 1
 _CODEBOOK_FIELDS = ("assignments", "codewords", "atoms", "lam_index", "lam_value")
@@ -370,22 +371,9 @@ class StagewiseCompressor:
         atomic_write_text(self.checkpoint_dir / "report.json", report.to_json())
 
     def _load(self) -> dict | None:
-        if self.checkpoint_dir is None:
+        if self.checkpoint_dir is None or not (self.checkpoint_dir / "checkpoint.pt").exists():
             return None
-        path = self.checkpoint_dir / "checkpoint.pt"
-        if not path.exists():
-            return None
-        try:
-            state = torch.load(path, map_location="cpu", weights_only=True)
-            meta = json.loads(state["meta"])
-        except Exception as exc:  # noqa: BLE001 -- any unreadable checkpoint
-            raise ModelFormatError(f"{path}: not a readable stage-wise checkpoint "
-                                   f"({type(exc).__name__}: {exc})") from None
-        if meta.get("version") != CHECKPOINT_VERSION:
-            raise ModelFormatError(f"{path}: checkpoint version {meta.get('version')!r}, "
-                                   f"expected {CHECKPOINT_VERSION}")
-        state["meta"] = meta
-        return state
+        return read_checkpoint(self.checkpoint_dir / "checkpoint.pt")
 
     @staticmethod
     def _book_record(layer: _CodebookLayer, geometry: dict) -> dict:
@@ -398,10 +386,7 @@ class StagewiseCompressor:
 
     @staticmethod
     def _rebuild(dense: nn.Module, record_meta: dict, arrays: dict) -> _CodebookLayer:
-        p = dict(record_meta["params"])
-        p["kernel_size"] = tuple(p["kernel_size"])
-        params = CodebookParams(**p)
-        book = Codebook(params=params, **{f: arrays[f].numpy() for f in arrays})
+        book = checkpoint_codebook(record_meta, arrays)
         cls = _codebook_class(dense)
         bias = None if dense.bias is None else dense.bias.detach()
         return cls(book, bias, dtype=dense.weight.dtype, **cls._geometry(dense))
@@ -529,6 +514,57 @@ class StagewiseCompressor:
 
 # ----------------------------------------------------------------------------- CLI
 from .compress_cli import COMPRESS_MODELS  # noqa: E402
+
+
+def read_checkpoint(path) -> dict:
+    """A stage-wise ``checkpoint.pt`` (``torch.load(weights_only=True)``): ``model`` (state
+    dict), ``codebooks`` (layer -> arrays) and ``meta`` (parsed: version, report, per layer
+    the codebook params and the dense layer's geometry).  ModelFormatError if unreadable."""
+    path = Path(path)
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+        meta = json.loads(state["meta"])
+    except Exception as exc:  # noqa: BLE001 -- any unreadable checkpoint
+        raise ModelFormatError(f"{path}: not a readable stage-wise checkpoint "
+                               f"({type(exc).__name__}: {exc})") from None
+    if not isinstance(meta, dict) or meta.get("version") != CHECKPOINT_VERSION:
+        version = meta.get("version") if isinstance(meta, dict) else None
+        raise ModelFormatError(f"{path}: checkpoint version {version!r}, expected "
+                               f"{CHECKPOINT_VERSION}")
+    state["meta"] = meta
+    return state
+
+
+def checkpoint_codebook(record_meta: Mapping, arrays: Mapping) -> Codebook:
+    """The :class:`Codebook` of one layer of a checkpoint (its ``meta["codebooks"][name]`` and
+    ``codebooks[name]``)."""
+    p = dict(record_meta["params"])
+    p["kernel_size"] = tuple(p["kernel_size"])
+    return Codebook(params=CodebookParams(**p), **{f: arrays[f].numpy() for f in arrays})
+
+
+def load_checkpoint(model: nn.Module, path) -> nn.Module:
+    """Put the codebook layers and weights of a stage-wise checkpoint (``checkpoint.pt`` or the
+    folder holding it) into ``model``, the dense architecture it was compressed from, in place;
+    return it in eval mode.  ModelFormatError if the checkpoint does not fit the model."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "checkpoint.pt"
+    if not path.is_file():
+        raise ConfigError(f"no stage-wise checkpoint at {path}")
+    state = read_checkpoint(path)
+    modules = dict(model.named_modules())
+    try:
+        for name, rec in state["meta"]["codebooks"].items():
+            if name not in modules:
+                raise ModelFormatError(f"{path}: codebook layer {name!r} is not in the model")
+            _set_module(model, name, StagewiseCompressor._rebuild(
+                modules[name], rec, state["codebooks"][name]))
+        model.load_state_dict(state["model"])
+    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+        raise ModelFormatError(f"{path} does not fit the model: "
+                               f"{' '.join(str(exc).split())[:300]}") from None
+    return model.eval()
 
 
 def _parse_stages(items: Sequence[str] | None):

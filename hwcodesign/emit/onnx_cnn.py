@@ -602,28 +602,12 @@ def input_shape_of(name: str) -> tuple[int, ...]:
 def load_compressed(model, path: str | os.PathLike):
     """Put the codebook layers and weights of a stage-wise ``checkpoint.pt`` (or the folder
     holding it) into ``model`` (the dense architecture it was compressed from), in place."""
-    from ..cnn.stagewise import StagewiseCompressor, _set_module
+    from ..cnn.stagewise import load_checkpoint
 
-    p = Path(path)
-    folder = p if p.is_dir() else p.parent
-    if not (folder / "checkpoint.pt").is_file():
-        raise ConfigError(f"--compressed: no checkpoint.pt at {p}")
-    comp = StagewiseCompressor(checkpoint_dir=folder, progress=False)
-    state = comp._load()
-    meta = state["meta"]
-    modules = dict(model.named_modules())
     try:
-        for name, rec in meta["codebooks"].items():
-            if name not in modules:
-                raise ModelFormatError(f"{folder}/checkpoint.pt: codebook layer {name!r} is not "
-                                       "in the model")
-            _set_module(model, name, comp._rebuild(modules[name], rec,
-                                                   state["codebooks"][name]))
-        model.load_state_dict(state["model"])
-    except (KeyError, TypeError, RuntimeError) as exc:
-        raise ModelFormatError(f"{folder}/checkpoint.pt does not fit the model: "
-                               f"{' '.join(str(exc).split())[:300]}") from None
-    return model.eval()
+        return load_checkpoint(model, path)
+    except ConfigError as exc:
+        raise ConfigError(f"--compressed: {exc}") from None
 
 
 def accelerate_layers(model, spec: str, input_shape: Sequence[int], *, method: str = "vq",

@@ -417,22 +417,17 @@ def load_checkpoint_layer(path: str | os.PathLike, layer: str | None = None):
     ``torch.load(weights_only=True)``).  ``layer`` may be left out when the checkpoint holds one
     codebook layer.  ModelFormatError for an unreadable file, ConfigError for a missing layer
     (naming those it holds) or one that is not a Conv2d."""
-    import json
     from pathlib import Path
 
-    import torch
-
-    from ..cnn.codebooks import Codebook, CodebookParams
+    from ..cnn.stagewise import checkpoint_codebook, read_checkpoint
     from ..errors import ModelFormatError
 
     p = Path(path)
+    state = read_checkpoint(p)
     try:
-        state = torch.load(p, map_location="cpu", weights_only=True)
-        meta = json.loads(state["meta"])
-        books, arrays, model = meta["codebooks"], state["codebooks"], state["model"]
-    except Exception as exc:  # noqa: BLE001 -- any unreadable checkpoint
-        raise ModelFormatError(f"{p}: not a readable stage-wise checkpoint "
-                               f"({type(exc).__name__}: {exc})") from None
+        books, arrays, model = state["meta"]["codebooks"], state["codebooks"], state["model"]
+    except (KeyError, TypeError) as exc:
+        raise ModelFormatError(f"{p}: not a readable stage-wise checkpoint ({exc})") from None
     if not isinstance(books, dict) or not books:
         raise ConfigError(f"{p}: the checkpoint holds no codebook layer")
     if layer is None:
@@ -446,11 +441,7 @@ def load_checkpoint_layer(path: str | os.PathLike, layer: str | None = None):
     try:
         record = books[layer]
         geometry = dict(record.get("geometry") or {})
-        params = dict(record["params"])
-        params["kernel_size"] = tuple(params["kernel_size"])
-        params = CodebookParams(**params)
-        fields_ = {k: v.numpy() for k, v in arrays[layer].items()}
-        book = Codebook(params=params, **fields_)
+        book = checkpoint_codebook(record, arrays[layer])
         bias = model.get(f"{layer}.bias")
         bias = None if bias is None else bias.double().numpy()
     except (KeyError, TypeError, ValueError, AttributeError) as exc:

@@ -1,12 +1,14 @@
 """Cost stage: target boards and GPUs (``targets/*.yaml``), the analytic latency/resource model
-of the ERT kernel and a roofline for GPUs.  Formulas and their limits: ``ESTIMATOR.md``."""
+of the ERT kernel, a roofline for GPUs and its per-layer form over ONNX graphs
+(:mod:`.gpu_roofline`).  Formulas and their limits: ``ESTIMATOR.md``."""
 
 from .estimate import (Estimate, HLSDesign, ModelDims, Widths, bram18_for, choose_leaf_storage,
                        dsp_for, estimate, index_bits, index_bytes, operation_counts, roofline,
                        uram_for)
+from .gpu_roofline import RooflineReport, graph_macs, roofline_onnx
 from .targets import FPGATarget, GPUTarget, Target, list_targets, load_target
 
-__all__ = ["Estimate", "FPGATarget", "GPUTarget", "HLSDesign", "ModelDims", "Target", "Widths",
-           "bram18_for", "choose_leaf_storage", "dsp_for", "estimate", "index_bits",
+__all__ = ["Estimate", "FPGATarget", "GPUTarget", "HLSDesign", "ModelDims", "RooflineReport",
+           "Target", "Widths", "bram18_for", "graph_macs", "roofline_onnx", "choose_leaf_storage", "dsp_for", "estimate", "index_bits",
            "index_bytes", "list_targets", "load_target", "operation_counts", "roofline",
            "uram_for"]

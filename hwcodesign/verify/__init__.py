@@ -1,7 +1,9 @@
-"""Verify stage: the bit-exact emulator, csim of exported kernels, ``verify`` of projects."""
+"""Verify stage: the bit-exact emulators (ERT, codebook convolution), csim of exported kernels,
+``verify`` of HLS projects and of ONNX files (:mod:`.onnx_check`, which needs onnxruntime)."""
 
+from .conv_emulator import ConvCounters, emulate_conv
 from .emulator import COUNTER_KEYS, Counters, emulate, to_pixels
 from .project import VerifyReport, export_verified, verify_project
 
-__all__ = ["COUNTER_KEYS", "Counters", "VerifyReport", "emulate", "export_verified",
-           "to_pixels", "verify_project"]
+__all__ = ["COUNTER_KEYS", "ConvCounters", "Counters", "VerifyReport", "emulate",
+           "emulate_conv", "export_verified", "to_pixels", "verify_project"]

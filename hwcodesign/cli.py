@@ -234,7 +234,32 @@ def _add_train_parser(sub) -> None:
     p.set_defaults(func=cmd_train)
 
 
+def _export_conv_hls(args) -> int:
+    """``export hls CHECKPOINT.pt --layer NAME``: a codebook Conv2d of a stage-wise checkpoint."""
+    from .cost import load_target
+    from .quantize.fixed_conv import ConvQuantSpec
+    from .verify.conv_project import export_checkpoint_layer, parse_input_size
+
+    spec = ConvQuantSpec.load(args.quant) if args.quant else ConvQuantSpec()
+    target = load_target(args.target)
+    if target.kind != "fpga":
+        raise ConfigError(f"target {target.name!r} is a {target.kind}; HLS export needs an FPGA "
+                          "target")
+    path, fixed = export_checkpoint_layer(
+        args.model, args.out, layer=args.layer, spec=spec,
+        input_size=parse_input_size(args.input_size), name=args.name, part=target.part,
+        clock_mhz=float(args.clock_mhz or target.clock_mhz))
+    h, w = parse_input_size(args.input_size)
+    print(f"{fixed.method.upper()} codebook conv {fixed.in_channels}->{fixed.out_channels} "
+          f"{fixed.kernel_size[0]}x{fixed.kernel_size[1]} on {h}x{w}: {fixed.macs(h, w):,} "
+          f"multiplications per input (direct: {fixed.dense_macs(h, w):,})")
+    print(f"HLS project -> {path}  (hwcodesign verify {path})")
+    return 0
+
+
 def cmd_export_hls(args) -> int:
+    if str(args.model).endswith(".pt"):  # a stage-wise checkpoint: a codebook conv layer
+        return _export_conv_hls(args)
     from .cost import load_target
     from .cost.estimate import HLSDesign
     from .ert import load_dat
@@ -266,8 +291,79 @@ def cmd_export_hls(args) -> int:
     return 0
 
 
+def _export_ert_onnx(args) -> int:
+    from .ert import load_dat
+    from .resources import resolve_model
+
+    try:
+        from .emit.onnx_ert import export_ert_onnx
+    except ImportError:
+        raise ConfigError("ONNX export of ERT models is not available in this build "
+                          "(hwcodesign.emit.onnx_ert is missing)") from None
+    model = load_dat(resolve_model(args.model))
+    if args.fixed or args.quant:
+        from .quantize import QuantSpec, quantize_ert
+
+        model = quantize_ert(model, QuantSpec.load(args.quant) if args.quant else QuantSpec())
+    path = export_ert_onnx(model, args.out, opset=args.opset)
+    print(f"ONNX model -> {path}  (hwcodesign verify {path} --target {args.target})")
+    return 0
+
+
+def cmd_export_onnx(args) -> int:
+    from .resources import DLIB_MODELS
+
+    if args.model in DLIB_MODELS or args.model.endswith(".dat"):
+        return _export_ert_onnx(args)
+    from .emit.onnx_cnn import ModelRecipe, read_metadata
+    from .verify.onnx_check import export_onnx_verified
+
+    if args.fixed or args.quant:
+        raise ConfigError("--fixed/--quant apply to ERT models; CNNs take --int8 --calib DATA")
+    shape = []
+    if args.input_shape:
+        try:
+            shape = [int(v) for v in args.input_shape.replace("x", ",").split(",")]
+        except ValueError:
+            raise ConfigError(f"--input-shape must look like 3,96,320, got "
+                              f"{args.input_shape!r}") from None
+    compressed = None if args.compressed is None else str(Path(args.compressed).resolve())
+    recipe = ModelRecipe(args.model, seed=args.seed, compressed=compressed,
+                         accelerate=args.accelerate, method=args.method,
+                         subspace_dim=args.subspace_dim, input_shape=shape)
+    res = export_onnx_verified(recipe, args.out, target=args.target, batch=args.batch,
+                               int8=args.int8, calib=args.calib)
+    print(res.roofline.format_table(max_rows=args.rows))
+    layers = read_metadata(res.proto).get("accelerated_layers", [])
+    print(f"accelerated layers ({len(layers)}): {', '.join(layers) or 'none'}")
+    print(f"MACs: graph {res.graph_macs:,} = PyTorch {res.torch_macs:,} x batch {args.batch}")
+    print(f"onnxruntime vs PyTorch (float): relative error {res.float_error:.3g}")
+    if res.int8_error is not None:
+        print(f"onnxruntime int8 vs PyTorch float on the calibration samples: relative error "
+              f"{res.int8_error:.4g}")
+    print(f"ONNX model -> {res.path}  (hwcodesign verify {res.path})")
+    return 0
+
+
+def cmd_verify_onnx(args) -> int:
+    from .verify.onnx_check import verify_onnx
+    from .verify.project import parse_budget
+
+    latency = parse_budget(args.latency_budget_ms, "--latency-budget-ms")
+    macs = parse_budget(args.mac_budget, "--mac-budget")
+    report, roof = verify_onnx(args.project, target=args.target, latency_budget_ms=latency,
+                               mac_budget=None if macs is None else int(macs))
+    if roof is not None:
+        print(roof.format_table())
+    print(report.format_table())
+    return 0 if report.passed else 1
+
+
 def cmd_verify(args) -> int:
     from .verify.project import parse_budget, verify_project
+
+    if str(args.project).endswith(".onnx"):
+        return cmd_verify_onnx(args)
 
     latency = parse_budget(args.latency_budget_ms, "--latency-budget-ms")
     macs = parse_budget(args.mac_budget, "--mac-budget")
@@ -277,9 +373,27 @@ def cmd_verify(args) -> int:
     return 0 if report.passed else 1
 
 
+def cmd_export_from_study(args) -> int:
+    if getattr(args, "export_kind", None) is not None:
+        raise ConfigError("export: give either a KIND (e.g. hls) or --from-study, not both")
+    if not args.from_study:
+        raise ConfigError("export: give a KIND (e.g. hls MODEL ...) or --from-study DIR")
+    from .explore.cli import cmd_export_from_study as run
+
+    return run(args)
+
+
 def _add_export_parser(sub, model_help: str) -> None:
     export = sub.add_parser("export", help="export a model as an HLS project")
-    export_sub = export.add_subparsers(dest="export_kind", required=True, metavar="KIND")
+    export.add_argument("--from-study", metavar="DIR", help="export a point of an exploration "
+                        "(the --out folder of hwcodesign explore) instead of a KIND")
+    export.add_argument("--trial", metavar="ID|best", default="best",
+                        help="with --from-study: trial number, or best (lowest fixed-point NME "
+                             "within the budgets; default)")
+    export.add_argument("--out", dest="study_out", metavar="DIR",
+                        help="with --from-study: project folder to write")
+    export.set_defaults(func=cmd_export_from_study)
+    export_sub = export.add_subparsers(dest="export_kind", required=False, metavar="KIND")
     p = export_sub.add_parser("hls", help="Vitis HLS project of the fixed-point ERT kernel")
     p.add_argument("model", help=model_help)
     p.add_argument("--quant", metavar="YAML", help="quantization spec (default: QuantSpec())")
@@ -294,10 +408,41 @@ def _add_export_parser(sub, model_help: str) -> None:
                    "vectors (default: generated images)")
     p.add_argument("--allow-outside", action="store_true",
                    help="allow image paths outside the XML's folder")
+    p.add_argument("--layer", metavar="NAME", help="for a stage-wise checkpoint (.pt): the "
+                   "codebook Conv2d to export (--quant is then a ConvQuantSpec YAML)")
+    p.add_argument("--input-size", metavar="H,W", help="for a checkpoint layer: the input size "
+                   "the kernel is built for (default 16,16)")
     p.set_defaults(func=cmd_export_hls)
 
+    p = export_sub.add_parser("onnx", help="ONNX model for Jetson GPUs (CNNs with their "
+                              "accelerated layers kept as Conv + Gather + sums; ERT models)")
+    p.add_argument("model", help="zoo CNN (squeezedet, mtcnn-pnet, ...), digits, or an ERT "
+                   "model (.dat, dlib-68, dlib-5)")
+    p.add_argument("--target", required=True, help="GPU target (jetson-orin-nano, ...)")
+    p.add_argument("--out", required=True, help="model.onnx to write")
+    p.add_argument("--compressed", metavar="STATE", help="stage-wise checkpoint (folder or "
+                   "checkpoint.pt of hwcodesign compress --checkpoint) to export accelerated")
+    p.add_argument("--accelerate", metavar="SPEC", help="fit codebooks at export, no "
+                   "fine-tuning: KEY=RHO[,...] as in hwcodesign macs (e.g. targeted=10)")
+    p.add_argument("--method", choices=("vq", "dl"), default="vq",
+                   help="codebook for --accelerate (default vq)")
+    p.add_argument("--subspace-dim", type=int, default=8, help="N' for --accelerate")
+    p.add_argument("--int8", action="store_true", help="QDQ int8 model (TensorRT form)")
+    p.add_argument("--calib", metavar="DATA", help="calibration inputs for --int8: .npy/.npz "
+                   "(N, C, H, W) or 'digits'")
+    p.add_argument("--input-shape", metavar="C,H,W", help="one sample's input shape (default: "
+                   "the model's)")
+    p.add_argument("--batch", type=int, default=1, help="static batch size (default 1)")
+    p.add_argument("--seed", type=int, default=0, help="weights seed of random zoo models")
+    p.add_argument("--opset", type=int, default=17, help="ONNX opset (ERT models)")
+    p.add_argument("--fixed", action="store_true", help="ERT: export the fixed-point model")
+    p.add_argument("--quant", metavar="YAML", help="ERT: quantization spec for --fixed")
+    p.add_argument("--rows", type=int, default=25, help="roofline rows to print (slowest)")
+    p.set_defaults(func=cmd_export_onnx)
+
     p = sub.add_parser("verify", help="check an exported project: csim vs emulator, budgets")
-    p.add_argument("project", help="folder written by hwcodesign export hls")
+    p.add_argument("project", help="folder written by hwcodesign export hls, or a .onnx file "
+                   "written by hwcodesign export onnx")
     p.add_argument("--latency-budget-ms", metavar="X", help="largest latency per face")
     p.add_argument("--mac-budget", metavar="N", help="largest multiply count per face")
     p.add_argument("--target", help="check resources against this target instead")
@@ -358,6 +503,11 @@ def build_parser() -> argparse.ArgumentParser:
         "macs", help="per-layer MACs of a zoo CNN and the acceleration of a per-layer ratio"))
     add_compress_arguments(sub.add_parser(
         "compress", help="stage-wise weight sharing (VQ or DL codebooks) with fine-tuning"))
+    from .explore.cli import add_explore_arguments
+
+    add_explore_arguments(sub.add_parser(
+        "explore", help="design-space exploration: Pareto front of model variants "
+                        "(accuracy, latency, resources) for a target"))
 
     data = sub.add_parser("data", help="dataset tools")
     data_sub = data.add_subparsers(dest="data_command", required=True, metavar="COMMAND")

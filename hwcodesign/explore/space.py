@@ -1,0 +1,456 @@
+"""The search space of ``hwcodesign explore``: a schema-validated YAML file.
+
+A space names what varies and what is measured::
+
+    name: ert-default            # the study's default name
+    kind: ert                    # ert (shape predictor) or cnn (weight sharing of a zoo CNN)
+    target: zcu104               # targets/*.yaml name or path (an FPGA)
+    data: {train: default, validation: default}   # imglab XMLs; default = dlib's example faces
+    trials: 60                   # completed trials the study aims at
+    sampler: nsga2               # grid | random | nsga2 | tpe
+    seed: 0
+    objectives: [nme_fixed, latency_ms, bram18]   # see METRICS for names and directions
+    budgets: ["latency_ms <= 1.0", "bram18 <= target"]
+    color_by: train.tree_depth   # the parameter that colours the Pareto plots
+    train:        {cascade_depth: [4, 6, 8], tree_depth: {low: 2, high: 5}, nu: 0.1, ...}
+    quant:        {leaf_bits: [8, 12, 16], coordinate_bits: 32, threshold_bits: 9}
+    leaf_codebook: {method: [none, vq, dl], codewords: [64, 256], atoms: [32], nonzeros: [2]}
+    hls:          {trees_in_parallel: [1, 2, 4], leaf_storage: [bram, ddr]}
+
+Every parameter is a scalar (fixed), a list (the choices) or a range ``{low, high}`` with an
+optional ``step`` or ``log: true``.  Each key is checked against its section's schema and each
+value (every choice, both ends of a range) against the allowed range of the option it sets: an
+unknown key or a bad value is a ConfigError naming the key and what is allowed.
+
+``kind: cnn`` spaces have a ``cnn`` section instead of ``train``/``quant``/``leaf_codebook``/
+``hls``: ``model`` (digits), ``method`` (vq | dl), ``subspace_dim`` (N'), ``ratio`` (rho: one
+dimension, or a mapping of layer names / fnmatch patterns to dimensions, later keys winning),
+``c`` and ``alpha`` (DL only), ``finetune_epochs``, ``train_epochs``, ``lr``, ``seed``.
+The keys and ranges of each section are in :mod:`.schema`.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from ..errors import ConfigError
+from .schema import CNN_MODELS, CONDITIONS, SCHEMAS, coordinate_spec
+
+#: metric name -> (direction, what it is); "minimize" unless noted
+METRICS = {
+    "ert": {
+        "nme_float": ("minimize", "NME (outer-eye) of the float model on the validation set"),
+        "nme_fixed": ("minimize", "NME (outer-eye) of the bit-exact fixed-point emulator"),
+        "latency_ms": ("minimize", "estimated kernel latency per face at the target clock"),
+        "faces_per_second": ("maximize", "estimated throughput, one face per call"),
+        "bram18": ("minimize", "BRAM18 blocks"),
+        "uram": ("minimize", "UltraRAM blocks"),
+        "dsps": ("minimize", "DSP48E2 slices"),
+        "luts": ("minimize", "LUTs (rough)"),
+        "ffs": ("minimize", "flip-flops (rough)"),
+        "model_bytes": ("minimize", "bytes of the model's constants (leaves, splits, pool, "
+                                    "mean shape, codebooks)"),
+        "macs": ("minimize", "multiplies per face (transform, features, output)"),
+        "ops": ("minimize", "operations per face: MACs + comparisons + leaf additions"),
+    },
+    "cnn": {
+        "error": ("minimize", "top-1 test error after stage-wise fine-tuning"),
+        "accuracy": ("maximize", "top-1 test accuracy after stage-wise fine-tuning"),
+        "macs": ("minimize", "multiply-accumulates per inference"),
+        "acceleration": ("maximize", "original MACs / MACs"),
+        "model_bytes": ("minimize", "float32 bytes of the weights and codebooks"),
+    },
+}
+#: metrics a budget may compare with ``target`` (the target's capacity)
+CAPACITY_METRICS = ("bram18", "uram", "dsps", "luts", "ffs")
+SAMPLERS = ("grid", "random", "nsga2", "tpe")
+KINDS = ("ert", "cnn")
+DEFAULT_SPACE = "ert_default.yaml"
+
+_TOP_KEYS = ("name", "kind", "target", "data", "trials", "sampler", "seed", "objectives",
+             "budgets", "color_by", "train", "quant", "leaf_codebook", "hls", "cnn",
+             "description")
+_SECTIONS = {"ert": ("train", "quant", "leaf_codebook", "hls"), "cnn": ("cnn",)}
+_BUDGET = re.compile(r"^\s*([a-z_0-9]+)\s*(<=|>=|<|>)\s*(\S+)\s*$")
+
+
+# ----------------------------------------------------------------------------- dimensions
+@dataclass(frozen=True)
+class Dimension:
+    """One parameter: ``choices`` (a list; one value = fixed) or a range ``low..high``."""
+
+    name: str
+    choices: tuple | None = None
+    low: float | None = None
+    high: float | None = None
+    step: float | None = None
+    log: bool = False
+    integer: bool = False
+
+    @property
+    def fixed(self) -> bool:
+        return self.choices is not None and len(self.choices) == 1
+
+    def grid_values(self) -> list:
+        """Every value, for the grid sampler (a range needs an integer type or a step)."""
+        if self.choices is not None:
+            return list(self.choices)
+        if self.step is None and not self.integer:
+            raise ConfigError(f"search space: {self.name} is a continuous range; the grid "
+                              "sampler needs choices or a step")
+        step = self.step or 1
+        count = int(math.floor((self.high - self.low) / step + 1e-9)) + 1
+        values = [self.low + i * step for i in range(count)]
+        return [int(round(v)) for v in values] if self.integer else values
+
+    def suggest(self, trial):
+        """The value an Optuna trial picks for this dimension."""
+        if self.choices is not None:
+            if len(self.choices) == 1:
+                return self.choices[0]
+            return trial.suggest_categorical(self.name, list(self.choices))
+        if self.integer:
+            return trial.suggest_int(self.name, int(self.low), int(self.high),
+                                     step=int(self.step or 1), log=self.log)
+        return trial.suggest_float(self.name, self.low, self.high, step=self.step, log=self.log)
+
+    def to_yaml(self):
+        if self.choices is not None:
+            return self.choices[0] if self.fixed else list(self.choices)
+        out = {"low": self.low, "high": self.high}
+        if self.step is not None:
+            out["step"] = self.step
+        if self.log:
+            out["log"] = True
+        return out
+
+
+def _dimension(name: str, value, check: Callable[[str, Any], Any], integer: bool) -> Dimension:
+    """A Dimension from its YAML value; ``check(name, v)`` validates (and may convert) one
+    value."""
+    if isinstance(value, dict):
+        unknown = [k for k in value if k not in ("low", "high", "step", "log")]
+        if unknown or "low" not in value or "high" not in value:
+            raise ConfigError(f"search space: {name} as a range needs low and high (and "
+                              f"optionally step or log), got keys {', '.join(map(str, value))}")
+        low, high = check(name, value["low"]), check(name, value["high"])
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (low, high)):
+            raise ConfigError(f"search space: {name} range ends must be numbers")
+        if low > high:
+            raise ConfigError(f"search space: {name} range has low {low} > high {high}")
+        step, log = value.get("step"), value.get("log", False)
+        if step is not None and (isinstance(step, bool) or not isinstance(step, (int, float))
+                                 or step <= 0):
+            raise ConfigError(f"search space: {name}.step must be a positive number, got "
+                              f"{step!r}")
+        if not isinstance(log, bool) or (log and (step is not None or low <= 0)):
+            raise ConfigError(f"search space: {name}.log must be true or false, needs low > 0 "
+                              "and no step")
+        if integer and (step is not None and not float(step).is_integer()):
+            raise ConfigError(f"search space: {name}.step must be an integer, got {step!r}")
+        return Dimension(name, None, low, high, step, log, integer)
+    values = value if isinstance(value, list) else [value]
+    if not values:
+        raise ConfigError(f"search space: {name} has an empty list of choices")
+    checked = []
+    for v in values:
+        c = check(name, v)
+        if c not in checked:
+            checked.append(c)
+    return Dimension(name, tuple(checked), integer=integer)
+
+
+# ----------------------------------------------------------------------------- budgets
+@dataclass(frozen=True)
+class Budget:
+    """``metric op bound``; ``bound`` None means the target's capacity of that resource."""
+
+    metric: str
+    op: str
+    bound: float | None
+    text: str
+
+    def limit(self, capacity: dict) -> float:
+        return float(capacity[self.metric]) if self.bound is None else self.bound
+
+    def violation(self, value: float, capacity: dict) -> float:
+        """<= 0 when met: how far ``value`` is past the bound (Optuna's constraint sign)."""
+        bound = self.limit(capacity)
+        return value - bound if self.op in ("<=", "<") else bound - value
+
+    def met(self, value: float, capacity: dict) -> bool:
+        bound = self.limit(capacity)
+        return {"<=": value <= bound, "<": value < bound, ">=": value >= bound,
+                ">": value > bound}[self.op]
+
+
+def parse_budget(text, kind: str, where: str = "search space") -> Budget:
+    """``"latency_ms <= 1.0"`` or ``"bram18 <= target"`` as a Budget; ConfigError otherwise."""
+    m = _BUDGET.match(text) if isinstance(text, str) else None
+    if not m:
+        raise ConfigError(f"{where}: budget {text!r} must read 'METRIC <= NUMBER' (or >=, <, >; "
+                          "'target' for a resource's capacity)")
+    metric, op, bound = m.groups()
+    if metric not in METRICS[kind]:
+        raise ConfigError(f"{where}: budget {text!r} names an unknown metric {metric!r}; "
+                          f"known: {', '.join(METRICS[kind])}")
+    if bound == "target":
+        if metric not in CAPACITY_METRICS or kind != "ert":
+            raise ConfigError(f"{where}: budget {text!r}: 'target' is the capacity of "
+                              f"{', '.join(CAPACITY_METRICS)} only")
+        return Budget(metric, op, None, text)
+    try:
+        value = float(bound)
+    except ValueError:
+        raise ConfigError(f"{where}: budget {text!r}: {bound!r} is not a number or "
+                          "'target'") from None
+    if not math.isfinite(value):
+        raise ConfigError(f"{where}: budget {text!r} needs a finite bound")
+    return Budget(metric, op, value, text)
+
+
+# ----------------------------------------------------------------------------- the space
+@dataclass
+class SearchSpace:
+    """A validated search space (see the module notes)."""
+
+    name: str
+    kind: str
+    target: str
+    data: dict
+    trials: int
+    sampler: str
+    seed: int
+    objectives: list[str]
+    budgets: list[Budget]
+    dimensions: dict[str, Dimension]
+    color_by: str | None = None
+    description: str = ""
+    source: str = "search space"
+    raw: dict = field(default_factory=dict, repr=False)
+
+    # -- sampling ------------------------------------------------------------------
+    def active(self, name: str, chosen: dict) -> bool:
+        """Whether dimension ``name`` applies given the values chosen so far."""
+        cond = CONDITIONS.get(name)
+        return cond is None or chosen.get(cond[0]) in cond[1]
+
+    def sample(self, trial) -> dict:
+        """Concrete values ``{"section.key": value}`` for an Optuna trial."""
+        chosen = {}
+        for name, dim in self.dimensions.items():
+            if self.active(name, chosen):
+                chosen[name] = dim.suggest(trial)
+        return chosen
+
+    def complete(self, params: dict) -> dict:
+        """Stored trial params plus the fixed values: the full concrete configuration."""
+        chosen = {}
+        for name, dim in self.dimensions.items():
+            if not self.active(name, chosen):
+                continue
+            if name in params:
+                chosen[name] = params[name]
+            elif dim.fixed:
+                chosen[name] = dim.choices[0]
+            else:
+                raise ConfigError(f"{self.source}: trial parameters lack {name!r}")
+        return chosen
+
+    def varied(self) -> list[str]:
+        """Names of the dimensions that take more than one value."""
+        return [n for n, d in self.dimensions.items() if not d.fixed]
+
+    def grid(self) -> dict:
+        """The grid sampler's search space: every varied dimension's values."""
+        return {n: self.dimensions[n].grid_values() for n in self.varied()}
+
+    def directions(self) -> list[str]:
+        return [METRICS[self.kind][o][0] for o in self.objectives]
+
+    def to_dict(self) -> dict:
+        """The space as plain YAML-safe data (round-trips through :func:`space_from_mapping`)."""
+        return copy.deepcopy(self.raw)
+
+
+def section(config: dict, name: str) -> dict:
+    """The values of one section of a concrete configuration, keyed without the prefix."""
+    prefix = name + "."
+    return {k[len(prefix):]: v for k, v in config.items() if k.startswith(prefix)}
+
+
+def _need(cond: bool, msg: str) -> None:
+    if not cond:
+        raise ConfigError(msg)
+
+
+def space_from_mapping(data, source: str = "search space") -> SearchSpace:
+    """Validate a parsed YAML mapping as a :class:`SearchSpace`."""
+    where = source
+    _need(isinstance(data, dict), f"{where}: a search space must be a mapping")
+    unknown = [k for k in data if k not in _TOP_KEYS]
+    _need(not unknown, f"{where}: unknown key {unknown[0]!r}; allowed keys: "
+          + ", ".join(_TOP_KEYS) if unknown else "")
+    kind = data.get("kind", "ert")
+    _need(kind in KINDS, f"{where}: kind must be one of {', '.join(KINDS)}, got {kind!r}")
+    name = data.get("name", f"{kind}-study")
+    _need(isinstance(name, str) and bool(re.fullmatch(r"[A-Za-z0-9_.\-]{1,64}", name)),
+          f"{where}: name must be 1-64 letters, digits, '.', '_' or '-', got {name!r}")
+    target = data.get("target", "zcu104")
+    _need(isinstance(target, str) and bool(target), f"{where}: target must be a target name "
+          f"or path, got {target!r}")
+    trials = data.get("trials", 20)
+    _need(isinstance(trials, int) and not isinstance(trials, bool) and 1 <= trials <= 100_000,
+          f"{where}: trials = {trials!r} is outside its allowed range [1, 100000]")
+    sampler = data.get("sampler", "nsga2")
+    _need(sampler in SAMPLERS, f"{where}: sampler must be one of {', '.join(SAMPLERS)}, got "
+          f"{sampler!r}")
+    seed = data.get("seed", 0)
+    _need(isinstance(seed, int) and not isinstance(seed, bool) and 0 <= seed < 2**31,
+          f"{where}: seed = {seed!r} is outside its allowed range [0, 2^31)")
+    defaults = {"ert": ["nme_fixed", "latency_ms", "bram18"], "cnn": ["error", "macs"]}[kind]
+    objectives = data.get("objectives", defaults)
+    _need(isinstance(objectives, list) and objectives and all(isinstance(o, str)
+                                                              for o in objectives),
+          f"{where}: objectives must be a non-empty list of metric names")
+    for o in objectives:
+        _need(o in METRICS[kind], f"{where}: objective {o!r} is not a {kind} metric; known: "
+              + ", ".join(METRICS[kind]))
+    _need(len(set(objectives)) == len(objectives), f"{where}: objectives repeat a metric")
+    budgets_raw = data.get("budgets", []) or []
+    _need(isinstance(budgets_raw, list), f"{where}: budgets must be a list of "
+          "'METRIC <= BOUND' strings")
+    budgets = [parse_budget(b, kind, where) for b in budgets_raw]
+    data_cfg = data.get("data", {}) or {}
+    if kind == "ert":
+        _need(isinstance(data_cfg, dict) and all(k in ("train", "validation")
+                                                 for k in data_cfg),
+              f"{where}: data must be a mapping with train and validation (imglab XML paths "
+              "or 'default')")
+        data_cfg = {"train": data_cfg.get("train", "default"),
+                    "validation": data_cfg.get("validation", "default")}
+        for k, v in data_cfg.items():
+            _need(isinstance(v, str) and bool(v), f"{where}: data.{k} must be a path or "
+                  f"'default', got {v!r}")
+    else:
+        _need(not data_cfg, f"{where}: data applies to kind ert only (the cnn model brings "
+              "its data)")
+    dims: dict[str, Dimension] = {}
+    allowed_sections = _SECTIONS[kind]
+    for sec in ("train", "quant", "leaf_codebook", "hls", "cnn"):
+        if sec not in data:
+            continue
+        _need(sec in allowed_sections, f"{where}: section {sec!r} does not apply to kind "
+              f"{kind} (sections: {', '.join(allowed_sections)})")
+        values = data[sec] or {}
+        _need(isinstance(values, dict), f"{where}: {sec} must be a mapping of key: value")
+        schema = SCHEMAS[sec]()
+        for key, value in values.items():
+            full = f"{sec}.{key}"
+            if key not in schema:
+                raise ConfigError(f"{where}: unknown key {full!r}; allowed in {sec}: "
+                                  + ", ".join(schema))
+            check, integer = schema[key]
+            if sec == "cnn" and key == "ratio" and isinstance(value, dict) and \
+                    not {"low", "high"} <= set(value):
+                for layer, v in value.items():
+                    _need(isinstance(layer, str) and bool(layer),
+                          f"{where}: cnn.ratio keys must be layer names or patterns")
+                    dims[f"cnn.ratio.{layer}"] = _located(where, _dimension,
+                                                          f"cnn.ratio.{layer}", v, check,
+                                                          integer)
+                continue
+            dims[full] = _located(where, _dimension, full, value, check, integer)
+    if kind == "ert":
+        dims.setdefault("leaf_codebook.method", Dimension("leaf_codebook.method", ("none",)))
+        _check_quant_combinations(dims, where)
+    else:
+        _need("cnn.model" in dims, f"{where}: cnn.model is required (one of "
+              f"{', '.join(CNN_MODELS)})")
+        _need("cnn.method" in dims, f"{where}: cnn.method is required (vq and/or dl)")
+        methods = dims["cnn.method"].choices
+        for key in ("c", "alpha"):
+            _need(f"cnn.{key}" not in dims or "dl" in methods,
+                  f"{where}: cnn.{key} applies to method dl only")
+        _need(any(k == "cnn.ratio" or k.startswith("cnn.ratio.") for k in dims),
+              f"{where}: cnn.ratio is required")
+    color_by = data.get("color_by")
+    if color_by is not None:
+        _need(color_by in dims, f"{where}: color_by {color_by!r} is not a parameter of the "
+              "space; parameters: " + ", ".join(dims))
+    if sampler == "grid":
+        for n in dims:
+            dims[n].grid_values()  # a continuous range cannot be a grid
+    raw = {k: copy.deepcopy(v) for k, v in data.items()}
+    raw.update({"name": name, "kind": kind, "target": target, "trials": trials,
+                "sampler": sampler, "seed": seed, "objectives": list(objectives),
+                "budgets": [b.text for b in budgets]})
+    if kind == "ert":
+        raw["data"] = data_cfg
+    return SearchSpace(name=name, kind=kind, target=target, data=data_cfg, trials=trials,
+                       sampler=sampler, seed=seed, objectives=list(objectives),
+                       budgets=budgets, dimensions=dims, color_by=color_by,
+                       description=str(data.get("description", "")), source=source, raw=raw)
+
+
+def _located(where: str, fn, *args):
+    """``fn(*args)`` with a ConfigError's message said of the file ``where``."""
+    try:
+        return fn(*args)
+    except ConfigError as exc:
+        msg = str(exc)
+        prefix = "search space: "
+        raise ConfigError(f"{where}: {msg[len(prefix):] if msg.startswith(prefix) else msg}") \
+            from None
+
+
+def _check_quant_combinations(dims: dict, where: str) -> None:
+    """Every combination of the quant choices must make a valid QuantSpec (checked here, not
+    at trial time, so a bad space fails before any training)."""
+    import itertools
+
+    from ..quantize import QuantSpec
+
+    names = [n for n in dims if n.startswith("quant.")]
+    lists = []
+    for n in names:
+        d = dims[n]
+        lists.append(d.choices if d.choices is not None else (d.low, d.high))
+    for combo in itertools.product(*lists):
+        try:
+            QuantSpec.from_mapping(quant_fields(dict(zip(names, combo))))
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: the quant choices " + ", ".join(
+                f"{n}={v}" for n, v in zip(names, combo)) + f" make no valid spec: {exc}") \
+                from None
+
+
+def quant_fields(config: dict) -> dict:
+    """QuantSpec fields from a configuration's ``quant.*`` values (``coordinate_bits``
+    expanded)."""
+    q = section(config, "quant")
+    bits = q.pop("coordinate_bits", None)
+    if bits is not None:
+        q = {**coordinate_spec(int(bits)), **q}
+    return {k: (int(v) if isinstance(v, float) and v.is_integer() else v) for k, v in q.items()}
+
+
+def load_space(path: str | os.PathLike | None = None) -> SearchSpace:
+    """Read and validate a search-space YAML file; None loads the bundled default."""
+    from .._io import read_yaml
+
+    p = default_space_path() if path is None else Path(path)
+    return space_from_mapping(read_yaml(p, "search space"), str(p))
+
+
+def default_space_path() -> Path:
+    """The bundled default space, ``models/explore/ert_default.yaml``."""
+    from ..resources import bundled
+
+    return bundled("models") / "explore" / DEFAULT_SPACE

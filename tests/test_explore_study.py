@@ -1,0 +1,235 @@
+"""explore with real worker processes: two workers share one SQLite study, a worker killed
+with SIGKILL mid-trial leaves its trial failed and retried on --resume without losing any
+completed trial, the grid sampler covers its grid once, and export --from-study writes a
+project that verify passes."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from hwcodesign.cli import main
+
+
+def _write_space(path: Path, faces: Path, **extra) -> Path:
+    data = {"name": "proc", "kind": "ert", "target": "zcu104", "trials": 8,
+            "sampler": "random", "seed": 3,
+            "data": {"train": str(faces / "training_with_face_landmarks.xml"),
+                     "validation": str(faces / "testing_with_face_landmarks.xml")},
+            "budgets": ["latency_ms <= 1.0", "bram18 <= target"],
+            "train": {"cascade_depth": [2, 3], "tree_depth": 2,
+                      "num_trees_per_cascade_level": 8, "feature_pool_size": 40,
+                      "oversampling_amount": 4, "num_test_splits": 4},
+            "quant": {"leaf_bits": [8, 16]},
+            "hls": {"trees_in_parallel": [1, 2, 4], "leaf_storage": ["bram", "ddr"]}}
+    for k, v in extra.items():
+        data[k] = {**data[k], **v} if isinstance(v, dict) and k in data else v
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def _trials(out: Path, name: str):
+    import optuna
+
+    storage = optuna.storages.RDBStorage(f"sqlite:///{out / 'study.db'}")
+    return optuna.load_study(study_name=name, storage=storage).get_trials()
+
+
+def _explore(*args) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "hwcodesign", "explore", "--quiet", *args],
+                          capture_output=True, text=True, timeout=240)
+
+
+@pytest.fixture(scope="module")
+def two_worker_study(tmp_path_factory, dlib_faces):
+    root = tmp_path_factory.mktemp("explore2")
+    # trials of ~0.3 s, so that the second worker's start-up does not miss them all
+    space = _write_space(root / "space.yaml", dlib_faces,
+                         train={"cascade_depth": [4, 6], "num_trees_per_cascade_level": 20,
+                                "feature_pool_size": 60, "oversampling_amount": 6})
+    out = root / "out"
+    run = _explore("--space", str(space), "--out", str(out), "--workers", "2",
+                   "--threads", "1")
+    assert run.returncode == 0, run.stderr
+    return out, run
+
+
+def test_two_workers_share_one_study(two_worker_study):
+    out, run = two_worker_study
+    trials = _trials(out, "proc")
+    done = [t for t in trials if t.state.name == "COMPLETE"]
+    assert len(done) >= 8 and len(trials) <= 9   # two workers may both start the last one
+    workers = {t.user_attrs["worker"] for t in done}
+    assert len(workers) == 2, workers
+    assert all(t.user_attrs["result"]["metrics"]["counts_match"] for t in done)
+    records = json.loads((out / "results" / "trials.json").read_text())["trials"]
+    assert sorted(r["number"] for r in records) == sorted(t.number for t in trials)
+    assert all((out / "models" / f"trial_{t.number:05d}.dat").is_file() for t in done)
+    assert f"{len(done)} completed" in run.stdout
+
+
+def test_export_best_from_study_then_verify(two_worker_study, tmp_path, capsys):
+    from hwcodesign.explore.report import best_record, load_results
+    from hwcodesign.explore.space import space_from_mapping
+
+    out, _ = two_worker_study
+    data = load_results(out)
+    best = best_record(data["trials"], space_from_mapping(data["space"]))
+    proj = tmp_path / "proj"
+    assert main(["export", "--from-study", str(out), "--trial", "best",
+                 "--out", str(proj)]) == 0
+    assert f"trial {best['number']}" in capsys.readouterr().out
+    config = yaml.safe_load((proj / "hwcodesign.yaml").read_text())
+    assert config["design"]["trees_in_parallel"] == best["params"]["hls.trees_in_parallel"]
+    assert config["estimate"]["latency_ms"] == pytest.approx(best["metrics"]["latency_ms"],
+                                                             rel=1e-12)
+    assert main(["verify", str(proj)]) == 0
+    assert "result: all checks passed" in capsys.readouterr().out
+    # a trial that is not complete, or not there, is refused with its number
+    assert main(["export", "--from-study", str(out), "--trial", "999",
+                 "--out", str(tmp_path / "p2")]) == 2
+    assert "no trial 999" in capsys.readouterr().err
+
+
+def _states(db: Path) -> list[tuple[int, str]]:
+    """(number, state) of every trial, read straight from the SQLite file (milliseconds, so a
+    short trial is not missed); [] while the study is being created."""
+    import sqlite3
+
+    try:
+        with sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=5) as con:
+            return con.execute("SELECT number, state FROM trials").fetchall()
+    except sqlite3.Error:
+        return []
+
+
+def test_kill9_mid_trial_then_resume_keeps_completed_trials(tmp_path, dlib_faces):
+    # trials of ~0.5 s; the grid makes every one different (none is a reused duplicate)
+    space = _write_space(tmp_path / "space.yaml", dlib_faces, name="crash", trials=4,
+                         sampler="grid",
+                         train={"cascade_depth": 8, "num_trees_per_cascade_level": 80,
+                                "tree_depth": 4, "feature_pool_size": 100,
+                                "oversampling_amount": 10, "num_test_splits": 10},
+                         quant={"leaf_bits": [8, 12, 16]},
+                         hls={"trees_in_parallel": [1, 2, 3], "leaf_storage": "bram"})
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "hwcodesign", "explore", "--quiet",
+                             "--space", str(space), "--out", str(out), "--workers", "1",
+                             "--threads", "1", "--heartbeat", "1"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    killed = None
+    try:
+        deadline = time.time() + 150
+        while time.time() < deadline and killed is None and proc.poll() is None:
+            states = _states(out / "study.db")
+            running = [n for n, state in states if state == "RUNNING"]
+            if running and any(state == "COMPLETE" for _, state in states):
+                os.killpg(proc.pid, signal.SIGKILL)   # the explore process and its worker
+                killed = running[0]
+            time.sleep(0.01)
+    finally:
+        if proc.poll() is None and killed is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert killed is not None, ("never saw a running trial after a completed one: "
+                                + proc.stderr.read().decode(errors="replace")[-2000:])
+    proc.stderr.close()
+    before = {t.number: t.values for t in _trials(out, "crash") if t.state.name == "COMPLETE"}
+
+    run = _explore("--out", str(out), "--resume", "--study", "crash", "--heartbeat", "1",
+                   "--workers", "1", "--threads", "1")
+    assert run.returncode == 0, run.stderr
+    after = _trials(out, "crash")
+    by_number = {t.number: t for t in after}
+    assert by_number[killed].state.name == "FAIL" and "error" not in by_number[killed].user_attrs
+    retries = [t for t in after if t.system_attrs.get("failed_trial") == killed]
+    assert len(retries) == 1 and retries[0].state.name == "COMPLETE"
+    # the retry keeps what the killed trial had chosen (all of it unless killed mid-sampling)
+    assert by_number[killed].params.items() <= retries[0].params.items()
+    for number, values in before.items():          # nothing completed was lost or redone
+        assert by_number[number].state.name == "COMPLETE" and by_number[number].values == values
+    assert sum(t.state.name == "COMPLETE" for t in after) == 4
+    assert "lost to killed workers" in run.stdout and "1 lost" in run.stdout
+    assert (out / "results" / "report.md").is_file()
+
+
+def test_grid_sampler_covers_the_grid_once(tmp_path, dlib_faces):
+    from hwcodesign.explore.space import load_space
+    from hwcodesign.explore.study import default_storage_url, open_study, run_worker
+
+    space = load_space(_write_space(tmp_path / "g.yaml", dlib_faces, name="grid",
+                                    sampler="grid", trials=100,
+                                    train={"num_trees_per_cascade_level": 4},
+                                    hls={"trees_in_parallel": [1, 8],
+                                         "leaf_storage": "bram"},
+                                    quant={"leaf_bits": 8}))
+    study, space = open_study(space, default_storage_url(tmp_path), None)
+    run_worker(study, space, out_dir=None)
+    trials = study.get_trials()
+    combos = sorted((t.params["train.cascade_depth"], t.params["hls.trees_in_parallel"])
+                    for t in trials)
+    assert combos == [(2, 1), (2, 8), (3, 1), (3, 8)]
+    # 8 lanes for 4 trees is refused, recorded on the trial, and counts as finished
+    for t in trials:
+        if t.params["hls.trees_in_parallel"] == 8:
+            assert t.state.name == "FAIL" and "trees_in_parallel = 8" in t.user_attrs["error"]
+        else:
+            assert t.state.name == "COMPLETE"
+
+
+def test_a_different_space_for_an_existing_study_is_refused(two_worker_study, tmp_path,
+                                                           dlib_faces):
+    out, _ = two_worker_study
+    other = _write_space(tmp_path / "o.yaml", dlib_faces, quant={"leaf_bits": [6, 8]})
+    run = _explore("--space", str(other), "--out", str(out), "--workers", "0")
+    assert run.returncode == 2 and "different search space" in run.stderr
+    run = _explore("--resume", "--study", "nope", "--out", str(out), "--workers", "0")
+    assert run.returncode == 2 and "no study 'nope'" in run.stderr
+
+
+def test_a_configuration_measured_before_is_reused_not_retrained(tmp_path, dlib_faces):
+    from hwcodesign.explore.space import load_space
+    from hwcodesign.explore.study import default_storage_url, open_study, run_worker
+
+    space = load_space(_write_space(tmp_path / "d.yaml", dlib_faces, name="dup", trials=5,
+                                    train={"cascade_depth": [2, 3]}, quant={"leaf_bits": 8},
+                                    hls={"trees_in_parallel": 1, "leaf_storage": "bram"}))
+    study, space = open_study(space, default_storage_url(tmp_path), None)
+    run_worker(study, space, out_dir=tmp_path)
+    trials = study.get_trials()
+    assert len(trials) == 5 and all(t.state.name == "COMPLETE" for t in trials)
+    firsts = {t.params["train.cascade_depth"]: t for t in trials
+              if "duplicate_of" not in t.user_attrs}
+    seen = {t.params["train.cascade_depth"] for t in trials}
+    assert sorted(firsts) == sorted(seen)     # 5 trials of 2 configurations: each trained once
+    assert len(list((tmp_path / "models").iterdir())) == len(seen)
+    for t in trials:
+        twin = firsts[t.params["train.cascade_depth"]]
+        assert t.values == twin.values and t.constraints == twin.constraints
+        if t is not twin:
+            assert t.user_attrs["duplicate_of"] == twin.number
+
+
+def test_the_default_command_runs_the_bundled_space_on_the_shared_faces(tmp_path, dlib_faces):
+    env = {k: v for k, v in os.environ.items() if k != "HWCODESIGN_DATA"}
+    env["HWCODESIGN_SHARED_DATA"] = str(dlib_faces.parent)
+    out = tmp_path / "default"
+    run = subprocess.run([sys.executable, "-m", "hwcodesign", "explore", "--quiet",
+                          "--out", str(out), "--trials", "1", "--workers", "1"],
+                         capture_output=True, text=True, timeout=240, env=env)
+    assert run.returncode == 0, run.stderr
+    assert "1 completed" in run.stdout
+    records = json.loads((out / "results" / "trials.json").read_text())
+    assert records["study"] == "ert-default" and records["space"]["target"] == "zcu104"
+    (trial,) = records["trials"]
+    assert trial["metrics"]["validation_faces"] == 25 and trial["metrics"]["counts_match"]
+    assert "## Pareto set" in (out / "results" / "report.md").read_text()

@@ -10,7 +10,11 @@ pool of P pixels and N landmarks:
 2. P feature pixels, each 4 MACs (2x2 transform times delta) + 2 multiplies (unit box to
    image) and one image read;
 3. T trees, each d comparisons from the root, then one leaf vector of 2N values added to the
-   shape accumulator;
+   shape accumulator -- with leaf codebooks (``ModelDims.codebooks``): VQ, the leaf's code
+   read, then its codeword added (the lanes share the codebook ROM's two ports); DL, the
+   leaf's alpha coefficients added into an L-vector, and once per cascade a 2N x L dictionary
+   product (one MAC a cycle) rounded into the shape.  Their memories replace ``leaves``:
+   ``leaf_codes`` (per leaf), ``codewords`` (+ ``codeword_exps``) or ``atoms``, all on chip;
 
 and once per face at the end 2N multiplies mapping the shape to image coordinates.
 :func:`operation_counts` counts these exactly as the bit-exact emulator's counters do
@@ -79,6 +83,10 @@ TREE_SCHEDULES = ("sequential", "pipelined")
 DDR_PORT_BITS = (32, 64, 128, 256, 512)
 OP_KEYS = ("transform_macs", "feature_macs", "comparisons", "leaf_adds", "image_reads",
            "bytes_image", "bytes_splits", "bytes_leaves", "bytes_leaf_exps", "bytes_pool")
+#: the extra counts of models with leaf codebooks (the emulator's CODEBOOK_KEYS)
+CODEBOOK_OP_KEYS = ("code_adds", "decode_macs", "bytes_codebook")
+#: the memories of leaf codebooks (in place of ``leaves`` / ``leaf_exps``)
+CODEBOOK_MEMORIES = ("leaf_codes", "codewords", "codeword_exps", "atoms")
 
 
 # ----------------------------------------------------------------------------- small helpers
@@ -158,6 +166,11 @@ class Widths:
     threshold_bits: int = 9
     shape_bits: int = 32
     coef_bits: int = 18
+    #: leaf codebooks only (QuantSpec fields of the same names)
+    codeword_bits: int = 16
+    atom_bits: int = 16
+    code_bits: int = 16
+    code_acc_bits: int = 32
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -175,22 +188,28 @@ class Widths:
         if obj is None or isinstance(obj, (cls, Mapping)):
             return cls.from_mapping(obj)
         names = [f.name for f in fields(cls)]
-        missing = [n for n in names if not hasattr(obj, n)]
+        missing = [n for n in names if not hasattr(obj, n) and n not in _CODEBOOK_WIDTHS]
         if missing:
             raise ConfigError(f"widths: {type(obj).__name__} has no {missing[0]!r}; give "
                               f"Widths, a QuantSpec or a mapping of {', '.join(names)}")
-        return cls(**{n: getattr(obj, n) for n in names})
+        return cls(**{n: getattr(obj, n) for n in names if hasattr(obj, n)})
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
+_CODEBOOK_WIDTHS = ("codeword_bits", "atom_bits", "code_bits", "code_acc_bits")
+
+
 @dataclass(frozen=True)
 class ModelDims:
-    """The sizes of an ERT model: N landmarks and (n_trees, depth, pool_size) per cascade."""
+    """The sizes of an ERT model: N landmarks and (n_trees, depth, pool_size) per cascade,
+    and, for leaf codebooks, per cascade ``("vq", K)`` or ``("dl", L, alpha)`` in
+    ``codebooks`` (empty: plain leaves everywhere; None in it: a plain cascade)."""
 
     n_landmarks: int
     cascades: tuple = ()
+    codebooks: tuple = ()
 
     def __post_init__(self) -> None:
         _int("model dims", "n_landmarks", self.n_landmarks, 1)
@@ -215,6 +234,7 @@ class ModelDims:
         if not out:
             raise ConfigError("model dims: a model needs at least one cascade")
         object.__setattr__(self, "cascades", tuple(out))
+        object.__setattr__(self, "codebooks", _codebook_dims(self.codebooks, len(out)))
 
     @classmethod
     def of(cls, obj) -> "ModelDims":
@@ -224,17 +244,20 @@ class ModelDims:
         if isinstance(obj, cls):
             return obj
         if isinstance(obj, Mapping):
-            unknown = [k for k in obj if k not in ("n_landmarks", "cascades")]
+            unknown = [k for k in obj if k not in ("n_landmarks", "cascades", "codebooks")]
             if unknown or "n_landmarks" not in obj:
-                raise ConfigError("model dims: expected the keys n_landmarks and cascades, got "
-                                  + ", ".join(map(repr, obj)))
-            return cls(obj["n_landmarks"], obj.get("cascades", ()))
+                raise ConfigError("model dims: expected the keys n_landmarks, cascades and "
+                                  "codebooks, got " + ", ".join(map(repr, obj)))
+            return cls(obj["n_landmarks"], obj.get("cascades", ()), obj.get("codebooks") or ())
         if hasattr(obj, "n_landmarks") and hasattr(obj, "cascades"):
             try:
                 cas = [(c.n_trees, c.depth, c.feature_pool_size) for c in obj.cascades]
             except AttributeError:
-                cas = list(obj.cascades)
-            return cls(obj.n_landmarks, cas)
+                return cls(obj.n_landmarks, list(obj.cascades))
+            codes = [getattr(c, "codebook", None) for c in obj.cascades]
+            books = [None if b is None else (b.method, b.size) if b.method == "vq"
+                     else (b.method, b.size, b.nonzeros) for b in codes]
+            return cls(obj.n_landmarks, cas, books if any(codes) else ())
         if isinstance(obj, (tuple, list)) and len(obj) == 2:
             return cls(obj[0], obj[1])
         raise ConfigError(f"model dims: cannot read the sizes of {type(obj).__name__}")
@@ -248,8 +271,39 @@ class ModelDims:
         return sum(t * (1 << d) * 2 * self.n_landmarks for t, d, _ in self.cascades)
 
     def to_dict(self) -> dict:
-        return {"n_landmarks": self.n_landmarks,
-                "cascades": [list(c) for c in self.cascades]}
+        out = {"n_landmarks": self.n_landmarks, "cascades": [list(c) for c in self.cascades]}
+        if self.codebooks:
+            out["codebooks"] = [None if b is None else list(b) for b in self.codebooks]
+        return out
+
+    def codebook(self, cascade: int):
+        """``("vq", K)``, ``("dl", L, alpha)`` or None (plain leaves) for a cascade."""
+        return self.codebooks[cascade] if self.codebooks else None
+
+
+def _codebook_dims(codebooks, n_cascades: int) -> tuple:
+    """Validated ``codebooks`` of ModelDims: () or one entry per cascade."""
+    if codebooks is None or (hasattr(codebooks, "__len__") and len(codebooks) == 0):
+        return ()
+    if isinstance(codebooks, (str, bytes)) or not hasattr(codebooks, "__iter__"):
+        raise ConfigError(f"model dims: codebooks must be a list, got {codebooks!r}")
+    books = list(codebooks)
+    if len(books) != n_cascades:
+        raise ConfigError(f"model dims: codebooks has {len(books)} entries for {n_cascades} "
+                          "cascades")
+    out = []
+    for c, b in enumerate(books):
+        where = f"model dims: cascade {c}'s codebook"
+        if b is None:
+            out.append(None)
+        elif isinstance(b, (list, tuple)) and len(b) == 2 and b[0] == "vq":
+            out.append(("vq", _int(where, "codewords", b[1], 1)))
+        elif isinstance(b, (list, tuple)) and len(b) == 3 and b[0] == "dl":
+            size = _int(where, "atoms", b[1], 1)
+            out.append(("dl", size, _int(where, "nonzeros", b[2], 1, size)))
+        else:
+            raise ConfigError(f"{where} must be ['vq', K], ['dl', L, alpha] or null, got {b!r}")
+    return tuple(out)
 
 
 @dataclass(frozen=True)
@@ -338,7 +392,7 @@ class HLSDesign:
 
 
 # ----------------------------------------------------------------------------- counts
-def operation_counts(n_landmarks: int, cascades, widths=None) -> dict:
+def operation_counts(n_landmarks: int, cascades, widths=None, codebooks=None) -> dict:
     """Operations and bytes read per face: ``{"cascades": [per-cascade dict], "total": dict}``.
 
     Per cascade (T trees of depth d, pool P, N landmarks; multiplies count as MACs):
@@ -347,8 +401,17 @@ def operation_counts(n_landmarks: int, cascades, widths=None) -> dict:
     ceil(threshold_bits/8)), bytes_leaves = T*2N*ceil(leaf_bits/8), bytes_leaf_exps =
     T*ceil(leaf_exponent_bits/8) (the per-leaf shifts, kept on chip), bytes_pool =
     P*(index_bytes(N) + 2*ceil(delta_bits/8)).  The total adds output_macs = 2N.
+
+    With leaf ``codebooks`` (ModelDims.codebooks) every cascade also counts code_adds,
+    decode_macs and bytes_codebook (0 for a plain cascade); a VQ cascade of K codewords reads
+    bytes_leaves = T*index_bytes(K) (the leaves' codes) and bytes_codebook =
+    T*(2N*ceil(codeword_bits/8) + ceil(leaf_exponent_bits/8)) (each codeword and its shift),
+    bytes_leaf_exps = 0; a DL cascade of L atoms and alpha non-zeros does code_adds = T*alpha,
+    decode_macs = 2N*L, leaf_adds = 2N, and reads bytes_leaves =
+    T*alpha*(index_bytes(L) + ceil(code_bits/8)), bytes_codebook = 2N*L*ceil(atom_bits/8),
+    bytes_leaf_exps = 0.
     """
-    dims = ModelDims(n_landmarks, cascades)
+    dims = ModelDims(n_landmarks, cascades, codebooks or ())
     w = Widths.of(widths)
     n = dims.n_landmarks
     per = []
@@ -366,7 +429,25 @@ def operation_counts(n_landmarks: int, cascades, widths=None) -> dict:
             "bytes_leaf_exps": t * _bytes_of(w.leaf_exponent_bits),
             "bytes_pool": p * (index_bytes(n) + 2 * _bytes_of(w.delta_bits)),
         })
-    total = {k: sum(c[k] for c in per) for k in OP_KEYS}
+    keys = OP_KEYS
+    if dims.codebooks:
+        keys = OP_KEYS + CODEBOOK_OP_KEYS
+        for c, ((t, _, _), ops) in enumerate(zip(dims.cascades, per)):
+            ops.update(dict.fromkeys(CODEBOOK_OP_KEYS, 0))
+            book = dims.codebook(c)
+            if book is None:
+                continue
+            ops["bytes_leaf_exps"] = 0
+            if book[0] == "vq":
+                ops["bytes_leaves"] = t * index_bytes(book[1])
+                ops["bytes_codebook"] = t * (2 * n * _bytes_of(w.codeword_bits)
+                                             + _bytes_of(w.leaf_exponent_bits))
+            else:
+                _, size, alpha = book
+                ops.update(leaf_adds=2 * n, code_adds=t * alpha, decode_macs=2 * n * size,
+                           bytes_leaves=t * alpha * (index_bytes(size) + _bytes_of(w.code_bits)),
+                           bytes_codebook=2 * n * size * _bytes_of(w.atom_bits))
+    total = {k: sum(c[k] for c in per) for k in keys}
     total["output_macs"] = 2 * n
     return {"cascades": per, "total": total}
 
@@ -543,10 +624,18 @@ def _memories(dims: ModelDims, w: Widths, design: HLSDesign, storage: str) -> li
                 m["uram"] += banks * uram_for(depth, width)
         return m
 
-    leaves = entry("leaves", storage, vpc * w.leaf_bits,
-                   ((-(-t // lanes) * (1 << d) * chunks, min(lanes, t))
-                    for t, d, _ in dims.cascades))
-    leaves["bits"] = dims.leaf_values() * w.leaf_bits      # payload, without padding
+    plain = [c for i, c in enumerate(dims.cascades) if dims.codebook(i) is None]
+    leaf_mems = []
+    if plain:
+        leaves = entry("leaves", storage, vpc * w.leaf_bits,
+                       ((-(-t // lanes) * (1 << d) * chunks, min(lanes, t)) for t, d, _ in plain))
+        leaves["bits"] = sum(t * (1 << d) * 2 * n for t, d, _ in plain) * w.leaf_bits  # payload
+        leaf_mems.append(leaves)
+        if w.leaf_exponent_bits:
+            leaf_mems.append(entry("leaf_exps", "bram", w.leaf_exponent_bits,
+                                   ((-(-t // lanes) * (1 << d), min(lanes, t))
+                                    for t, d, _ in plain)))
+    leaf_mems += _codebook_memories(dims, w, design, storage, entry)
     split_parts = []
     for t, d, p in dims.cascades:
         split_parts.append((-(-t // lanes) * ((1 << d) - 1), min(lanes, t),
@@ -559,11 +648,9 @@ def _memories(dims: ModelDims, w: Widths, design: HLSDesign, storage: str) -> li
                           for t, d, p in dims.cascades),
               "bram18": sum(b * bram18_for(d, x) for d, b, x in split_parts), "uram": 0}
     mems = [
-        leaves,
+        *leaf_mems[:1],
         splits,
-        *([entry("leaf_exps", "bram", w.leaf_exponent_bits,
-                 ((-(-t // lanes) * (1 << d), min(lanes, t)) for t, d, _ in dims.cascades))]
-          if w.leaf_exponent_bits else []),
+        *leaf_mems[1:],
         entry("leaf_index", "bram", LEAF_INDEX_BITS,
               ((-(-t // lanes), min(lanes, t)) for t, _, _ in dims.cascades)),
         entry("pool", "bram", pool_w,
@@ -579,6 +666,41 @@ def _memories(dims: ModelDims, w: Widths, design: HLSDesign, storage: str) -> li
     return mems
 
 
+def _codebook_memories(dims: ModelDims, w: Widths, design: HLSDesign, storage: str,
+                       entry) -> list[dict]:
+    """The leaf-codebook cascades' memories: per leaf its code (``leaf_codes``: a codeword
+    index, or alpha atom indices and coefficients), partitioned by the tree lanes like the
+    splits; per cascade one ROM of codewords (a zero codeword more where trees are padded)
+    and their shifts, or of dictionary atoms, read one value a cycle."""
+    n, lanes = dims.n_landmarks, design.trees_in_parallel
+    vq, dl = [], []
+    for c, (t, d, _) in enumerate(dims.cascades):
+        book = dims.codebook(c)
+        if book is not None:
+            (vq if book[0] == "vq" else dl).append((t, d, book))
+    vpc = design.values_per_cycle(n)
+    chunks = -(-2 * n // vpc)
+    mems = []
+    if vq:
+        words = [(b[1] + (1 if t % lanes else 0), t, d) for t, d, b in vq]
+        codes = entry("leaf_codes", storage, max(index_bits(k) for k, _, _ in words),
+                      ((-(-t // lanes) * (1 << d), min(lanes, t)) for _, t, d in words))
+        codes["bits"] = sum(t * (1 << d) * index_bits(k) for k, t, d in words)
+        book = entry("codewords", storage, vpc * w.codeword_bits,
+                     ((k * chunks, 1) for k, _, _ in words))
+        book["bits"] = sum(b[1] for _, _, b in vq) * 2 * n * w.codeword_bits
+        mems += [codes, book]
+        if w.leaf_exponent_bits:
+            mems.append(entry("codeword_exps", "bram", w.leaf_exponent_bits,
+                              ((k, 1) for k, _, _ in words)))
+    if dl:
+        width = max(b[2] * (index_bits(b[1]) + w.code_bits) for _, _, b in dl)
+        mems.append(entry("leaf_codes", storage, width,
+                          ((-(-t // lanes) * (1 << d), min(lanes, t)) for t, d, _ in dl)))
+        mems.append(entry("atoms", storage, w.atom_bits, ((2 * n * b[1], 1) for _, _, b in dl)))
+    return mems
+
+
 def _dsps(dims: ModelDims, w: Widths, design: HLSDesign) -> dict:
     """DSP48E2s by stage; one datapath per cascade unless ``share_datapath``."""
     s, c = w.shape_bits, IMAGE_COORD_BITS
@@ -586,8 +708,18 @@ def _dsps(dims: ModelDims, w: Widths, design: HLSDesign) -> dict:
     transform = (design.transform_macs_per_cycle + 2) * dsp_for(s, s) \
         if dims.n_landmarks > 1 else 0
     per_port = 4 * dsp_for(w.coef_bits, w.delta_bits) + 2 * dsp_for(c, s) + dsp_for(c, c)
-    return {"transform": copies * transform, "features": copies * design.pixel_ports * per_port,
-            "output": 2 * dsp_for(c, s), "trees": 0}
+    out = {"transform": copies * transform, "features": copies * design.pixel_ports * per_port,
+           "output": 2 * dsp_for(c, s), "trees": 0}
+    dl = _dl_cascades(dims)
+    if dl:   # one multiplier per DL cascade for its dictionary product
+        out["decode"] = (1 if design.share_datapath else len(dl)) * dsp_for(w.atom_bits,
+                                                                            w.code_acc_bits)
+    return out
+
+
+def _dl_cascades(dims: ModelDims) -> list[tuple]:
+    """(atoms L, nonzeros alpha) of every DL cascade."""
+    return [b[1:] for b in dims.codebooks if b is not None and b[0] == "dl"]
 
 
 def _logic(dims: ModelDims, w: Widths, design: HLSDesign, storage: str) -> tuple[dict, dict]:
@@ -626,6 +758,13 @@ def _logic(dims: ModelDims, w: Widths, design: HLSDesign, storage: str) -> tuple
     }
     if ddr_image and ports > 1:
         luts["control"] += M_AXI_LUTS * (ports - 1)
+    dl = _dl_cascades(dims)
+    if dl:   # per DL cascade: alpha adders into the L-vector (registers), an L:1 read mux
+        n_dl = 1 if design.share_datapath else len(dl)
+        size, alpha = max(dl)
+        acc = w.code_acc_bits
+        luts["decode"] = n_dl * (alpha * 2 * acc + acc * -(-size // 4) + 2 * s)
+        ffs["decode"] = n_dl * (size * acc + MUL_LATENCY * (w.atom_bits + acc))
     return luts, ffs
 
 
@@ -655,7 +794,8 @@ def _cycles(dims: ModelDims, w: Widths, design: HLSDesign, storage: str, clock_m
     else:
         pixels_per_cycle, pixel_fill = design.pixel_ports, FEATURE_LATENCY
     per = []
-    for t, d, p in dims.cascades:
+    for ci, (t, d, p) in enumerate(dims.cascades):
+        book = dims.codebook(ci)
         used = min(lanes, t)
         groups = -(-t // used)
         c = {
@@ -666,7 +806,10 @@ def _cycles(dims: ModelDims, w: Widths, design: HLSDesign, storage: str, clock_m
         if ddr is not None:
             ddr["bytes_per_face"] += t * row_bytes
             c["ddr_transfer"] = math.ceil(t * row_bytes / ddr["bytes_per_cycle"])
-        if design.tree_schedule == "sequential":
+        if book is not None:
+            c["trees"] = _codebook_tree_cycles(book, t, d, used, chunks, design.tree_schedule,
+                                               2 * n)
+        elif design.tree_schedule == "sequential":
             # walk: per group of L trees, d dependent levels; then per group, add the leaves,
             # vpc values per lane per cycle, the L lanes' leaves summed by an adder tree
             walk = groups * (d * LEVEL_LATENCY + LOOP_OVERHEAD)
@@ -690,8 +833,9 @@ def _cycles(dims: ModelDims, w: Widths, design: HLSDesign, storage: str, clock_m
             else:
                 burst = math.ceil(used * row_bytes / ddr["bytes_per_cycle"])
                 c["trees"] = groups * (ii + ddr["latency_cycles"] + burst) + fill
-        # clear the leaf sums, and add them (<< shift, saturated) to the shape: 2N values each
-        c["trees"] += 2 * (chunks + READ_LATENCY + ADD_LATENCY + LOOP_OVERHEAD)
+        if book is None or book[0] == "vq":
+            # clear the leaf sums, and add them (<< shift, saturated) to the shape: 2N values
+            c["trees"] += 2 * (chunks + READ_LATENCY + ADD_LATENCY + LOOP_OVERHEAD)
         c["total"] = c["transform"] + c["features"] + c["trees"]
         per.append(c)
     cycles = {
@@ -705,6 +849,34 @@ def _cycles(dims: ModelDims, w: Widths, design: HLSDesign, storage: str, clock_m
     cycles["total"] = (cycles["init"] + cycles["transform"] + cycles["features"]
                        + cycles["trees"] + cycles["output"])
     return cycles, per, ddr
+
+
+def _codebook_tree_cycles(book, t: int, d: int, used: int, chunks: int, schedule: str,
+                          coordinates: int) -> int:
+    """Tree cycles of a leaf-codebook cascade (walks, then the leaves through their codes).
+
+    VQ: as plain leaves, with one more read (the code, then its codeword) and the lanes
+    sharing the codebook ROM's two ports.  DL: the walks, then one tree's alpha coefficients
+    into the L-vector per cycle, then per coordinate an L-long pipelined dot product (one MAC a
+    cycle) rounded and added to the shape."""
+    groups = -(-t // used)
+    if book[0] == "vq":
+        per_group = chunks * -(-used // PORTS_PER_BANK)
+        if schedule == "sequential":
+            walk = groups * (d * LEVEL_LATENCY + LOOP_OVERHEAD)
+            add_fill = (2 * READ_LATENCY + ADD_LATENCY * (1 + math.ceil(math.log2(used))) + 1
+                        + LOOP_OVERHEAD)
+            return walk + groups * (per_group + add_fill)
+        adder_tree = ADD_LATENCY * (1 + math.ceil(math.log2(used))) if used > 1 else ADD_LATENCY
+        return groups * max(d, per_group) + d * LEVEL_LATENCY + 2 * READ_LATENCY + adder_tree
+    _, size, _ = book
+    if schedule == "sequential":
+        walk = groups * (d * LEVEL_LATENCY + LOOP_OVERHEAD)
+    else:
+        walk = groups * d + d * LEVEL_LATENCY
+    codes = 1 + t + READ_LATENCY + ADD_LATENCY + LOOP_OVERHEAD   # clear, then a tree a cycle
+    decode = coordinates * (size + READ_LATENCY + MUL_LATENCY + 2 * ADD_LATENCY + LOOP_OVERHEAD)
+    return walk + codes + decode
 
 
 def _memory_fits(mems: list[dict], target: FPGATarget) -> bool:
@@ -722,14 +894,21 @@ def choose_leaf_storage(dims, widths, design, target) -> str:
     if design.leaf_storage != "auto":
         return design.leaf_storage
     order = ["bram", "uram"]
-    if t.uram > 0 and dims.leaf_values() * w.leaf_bits >= URAM_PREFERRED_BITS:
+    if dims.codebooks:   # the codebook memories' payload decides
+        leaf_bits = sum(m["bits"] for m in _memories(dims, w, design, "bram")
+                        if m["name"] in CODEBOOK_MEMORIES)
+    else:
+        leaf_bits = dims.leaf_values() * w.leaf_bits
+    if t.uram > 0 and leaf_bits >= URAM_PREFERRED_BITS:
         order = ["uram", "bram"]
     for storage in order:
         if storage == "uram" and t.uram == 0:
             continue
         if _memory_fits(_memories(dims, w, design, storage), t):
             return storage
-    return "ddr"
+    # leaf codebooks stay on chip (the kernel has no DDR form of them): the estimate then
+    # reports what does not fit
+    return order[0] if dims.codebooks else "ddr"
 
 
 def _fpga(target) -> FPGATarget:
@@ -755,6 +934,9 @@ def estimate(model_dims, widths, design, target) -> Estimate:
             design.leaf_values_per_cycle > 2 * dims.n_landmarks:
         raise ConfigError(f"HLS design: leaf_values_per_cycle = {design.leaf_values_per_cycle} "
                           f"is outside its allowed range [1, {2 * dims.n_landmarks}] (2N)")
+    if dims.codebooks and design.leaf_storage == "ddr":
+        raise ConfigError("HLS design: leaf_storage = 'ddr' is not available with leaf "
+                          "codebooks (their memories are on chip); use bram, uram or auto")
     clock = float(design.clock_mhz if design.clock_mhz is not None else t.clock_mhz)
     storage = choose_leaf_storage(dims, w, design, t)
     mems = _memories(dims, w, design, storage)
@@ -767,7 +949,7 @@ def estimate(model_dims, widths, design, target) -> Estimate:
         "dsps": dsps, "luts": luts, "ffs": ffs,
     }
     resources = {k: int(sum(v.values())) for k, v in by_part.items()}
-    ops = operation_counts(dims.n_landmarks, dims.cascades, w)["total"]
+    ops = operation_counts(dims.n_landmarks, dims.cascades, w, dims.codebooks)["total"]
     return Estimate(target=t.name, part=t.part, clock_mhz=clock, leaf_storage=storage,
                     dims=dims, widths=w, design=design, cycles=cycles, per_cascade=per,
                     memories=mems, resources=resources, resources_by_part=by_part,

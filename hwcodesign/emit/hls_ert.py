@@ -54,7 +54,7 @@ KERNEL_NAMES = frozenset("""
     cascade similarity accumulate leaf_sum_t shift_leaf Box Reader put_u32 fail leaf_table
     free_leaf_table HUGE_PAGE
     hwc_predict hwc_set_leaves hwc_n_landmarks shape_t fq_t delta_t leaf_t thresh_t
-    pool_idx_t landmark_idx_t leaf_exp_t
+    pool_idx_t landmark_idx_t leaf_exp_t codeword_idx_t atom_idx_t atom_t
 """.split())
 
 
@@ -279,7 +279,32 @@ def _types(fixed: FixedERT, ap_types: bool) -> dict[str, tuple[int, bool]]:
         "pool_idx_t": (max(1, (pool - 1).bit_length()), False),
         "landmark_idx_t": (max(1, (fixed.n_landmarks - 1).bit_length()), False),
         **({"leaf_exp_t": (spec.leaf_exponent_bits, False)} if _has_exps(fixed) else {}),
+        **_codebook_types(fixed),
     }
+
+
+def codebook_method(fixed: FixedERT) -> str | None:
+    """``"vq"`` or ``"dl"`` when every cascade's leaves are codes of that kind, None for plain
+    leaves (ExportError for a mix, which the kernel has no form of)."""
+    methods = {None if c.codebook is None else c.codebook.method for c in fixed.cascades}
+    if len(methods) > 1:
+        raise ExportError("the cascades mix plain and codebook leaves; the kernel needs one "
+                          "kind for all of them")
+    return methods.pop()
+
+
+def _codebook_types(fixed: FixedERT) -> dict[str, tuple[int, bool]]:
+    """The leaf-codebook storage types (leaf_t then holds codewords or DL coefficients)."""
+    spec, method = fixed.spec, codebook_method(fixed)
+    if method == "vq":
+        words = max(c.codebook.size + 1 for c in fixed.cascades)  # + the padding trees' zero
+        return {"leaf_t": (spec.codeword_bits, True),
+                "codeword_idx_t": (max(1, (words - 1).bit_length()), False)}
+    if method == "dl":
+        atoms = max(c.codebook.size for c in fixed.cascades)
+        return {"leaf_t": (spec.code_bits, True), "atom_t": (spec.atom_bits, True),
+                "atom_idx_t": (max(1, (atoms - 1).bit_length()), False)}
+    return {}
 
 
 def _has_exps(fixed: FixedERT) -> bool:
@@ -296,18 +321,25 @@ _TYPE_DOC = {
     "pool_idx_t": "index into a cascade's feature pool",
     "landmark_idx_t": "index of a landmark",
     "leaf_exp_t": "per-leaf left shift to the cascade's leaf fraction",
+    "codeword_idx_t": "a VQ leaf: the index of its codeword",
+    "atom_t": "DL dictionary entries, Q of each cascade's atom fraction",
+    "atom_idx_t": "index of a DL atom in its cascade's dictionary",
 }
+#: what leaf_t holds with leaf codebooks
+_LEAF_T_DOC = {"vq": "VQ codewords, Q of each cascade's codeword fraction",
+               "dl": "DL leaf coefficients, Q of each cascade's code fraction"}
 
 
-def _typedefs(types: dict, ap_types: bool) -> str:
+def _typedefs(types: dict, ap_types: bool, method: str | None = None) -> str:
     lines = []
+    docs = dict(_TYPE_DOC, **({"leaf_t": _LEAF_T_DOC[method]} if method else {}))
     for name, (bits, signed) in types.items():
         if ap_types:
             ctype = f"ap_{'' if signed else 'u'}int<{bits}>"
         else:
             ctype = _int_type(bits, signed)
         lines.append(f"typedef {ctype} {name};{' ' * max(1, 30 - len(ctype) - len(name))}"
-                     f"// {bits} bits: {_TYPE_DOC[name]}")
+                     f"// {bits} bits: {docs[name]}")
     return "\n".join(lines)
 
 
@@ -343,6 +375,9 @@ def _check_args(fixed, name, trees_in_parallel, leaf_storage, ap_types, part, cl
         raise ConfigError(f"clock_mhz must be a frequency in (0, 2000] MHz, got {clock_mhz!r}")
     if extra_config is not None and not isinstance(extra_config, dict):
         raise ConfigError(f"extra_config must be a mapping, got {type(extra_config).__name__}")
+    if leaf_storage == "ddr" and codebook_method(fixed):
+        raise ExportError("leaf codebooks are kept on chip: export them with leaf_storage "
+                          "'bram' or 'uram', not 'ddr'")
     spec = fixed.spec
     shifts = {
         "shape_frac + recip_frac - coef_frac (the similarity shift)":
@@ -396,6 +431,8 @@ def _merge(base: dict, extra: dict, where: str = "") -> dict:
 
 
 def _cascade_data(i: int, cas, spec, ddr: bool, offset: int, factor: int) -> str:
+    if cas.codebook is not None:
+        return _codebook_cascade_data(i, cas, factor)
     n2 = cas.leaves_q.shape[2]
     split_idx, thresh_q, leaves_q, leaf_exp = _padded(cas, factor)
     padded = len(split_idx)
@@ -443,6 +480,8 @@ def _cascade_data(i: int, cas, spec, ddr: bool, offset: int, factor: int) -> str
 
 
 def _cascade_call(i: int, cas, storage: str, factor: int) -> str:
+    if cas.codebook is not None:
+        return _codebook_cascade_call(i, cas, storage, factor)
     lines = [f"    // cascade {i}: {cas.n_trees} trees of depth {cas.depth}, "
              f"{cas.feature_pool_size} pool pixels"]
     if storage != "ddr":
@@ -464,6 +503,154 @@ def _cascade_call(i: int, cas, storage: str, factor: int) -> str:
     lines.append(f"    cascade<{targs}>(\n        C{i}_ANCHOR, C{i}_DELTA_X, C{i}_DELTA_Y, "
                  f"C{i}_SPLIT_A, C{i}_SPLIT_B, C{i}_THRESH, {leaf}, "
                  f"{f'C{i}_LEAF_EXP, ' if exps else ''}image, box, cur);")
+    return "\n".join(lines) + "\n"
+
+
+def _codebook_kernel_values(fixed: FixedERT) -> dict:
+    """The cascade template's leaf parameters and leaf reads for VQ or DL leaves (none for
+    plain leaves): a VQ leaf reads its codeword through its code, with the codeword's shift
+    under per-leaf scales; a DL cascade takes its codes and dictionary (step 3b is
+    ``dl_sum.inc.tmpl``)."""
+    method = codebook_method(fixed)
+    pad = "\n                    "
+    if method == "vq":
+        word = "codebook[leaf_code[t][leaf_of[t]]]"
+        read = ("static_cast<leaf_sum_t<SUM_BITS>>(\n                    " + word + "[j])"
+                if _has_exps(fixed) else "static_cast<leaf_sum_t<SUM_BITS>>(" + word + "[j])")
+        return {
+            "leaf_tparam": ", int CODEWORDS",
+            "leaf_param": ("const codeword_idx_t leaf_code[TREES][1 << DEPTH]," + pad
+                           + "const leaf_t codebook[CODEWORDS][2 * N_LANDMARKS]"),
+            "exp_param": ("," + pad + "const leaf_exp_t codeword_exp[CODEWORDS]"
+                          if _has_exps(fixed) else ""),
+            "leaf_row": word + "[0]",
+            "leaf_term": (("shift_leaf(" + read + ",\n                                "
+                           "static_cast<int>(codeword_exp[leaf_code[t][leaf_of[t]]]))")
+                          if _has_exps(fixed) else read),
+        }
+    if method == "dl":
+        return {
+            "leaf_tparam": ",\n          int ATOMS, int NONZEROS, int DECODE_SHIFT",
+            "leaf_param": ("const atom_idx_t code_atom[TREES][1 << DEPTH][NONZEROS]," + pad
+                           + "const leaf_t code[TREES][1 << DEPTH][NONZEROS]," + pad
+                           + "const atom_t dictionary[2 * N_LANDMARKS][ATOMS]"),
+            "exp_param": "",
+        }
+    return {}
+
+
+def _pad_trees(values: np.ndarray, n_trees: int, factor: int, fill: int = 0) -> np.ndarray:
+    """Per-tree ``values`` (T, ...) padded with ``fill`` to a multiple of ``factor`` trees."""
+    extra = padded_trees(n_trees, factor) - n_trees
+    if not extra:
+        return values
+    return np.concatenate([values, np.full((extra,) + values.shape[1:], fill, values.dtype)])
+
+
+def _codebook_cascade_data(i: int, cas, factor: int) -> str:
+    """The data header's constants and arrays of a VQ or DL cascade."""
+    code = cas.codebook
+    padded = padded_trees(cas.n_trees, factor)
+    split_idx = _pad_trees(cas.split_idx, cas.n_trees, factor)
+    thresh_q = _pad_trees(cas.thresh_q, cas.n_trees, factor)
+    pad_note = (f"  // {cas.n_trees} + {padded - cas.n_trees} trees whose leaves add nothing: a "
+                "multiple of TREES_IN_PARALLEL" if padded != cas.n_trees else "")
+    lines = [f"constexpr int C{i}_TREES = {padded};{pad_note}",
+             f"constexpr int C{i}_DEPTH = {cas.depth};",
+             f"constexpr int C{i}_POOL = {cas.feature_pool_size};"]
+    splits = f"(1 << C{i}_DEPTH) - 1"
+    arrays = [
+        ("landmark_idx_t", f"C{i}_ANCHOR[C{i}_POOL]", cas.anchor_idx,
+         "the landmark each pool pixel hangs from"),
+        ("delta_t", f"C{i}_DELTA_X[C{i}_POOL]", cas.deltas_q[:, 0], "offsets, Q DELTA_FRAC"),
+        ("delta_t", f"C{i}_DELTA_Y[C{i}_POOL]", cas.deltas_q[:, 1], None),
+        ("pool_idx_t", f"C{i}_SPLIT_A[C{i}_TREES][{splits}]", split_idx[:, :, 0],
+         "per tree and split: the pool pixels compared, pixel[A] - pixel[B] > THRESH"),
+        ("pool_idx_t", f"C{i}_SPLIT_B[C{i}_TREES][{splits}]", split_idx[:, :, 1], None),
+        ("thresh_t", f"C{i}_THRESH[C{i}_TREES][{splits}]", thresh_q, None),
+    ]
+    if code.method == "vq":
+        words, exps = code.codebook_q, code.codeword_exp
+        if padded != cas.n_trees:   # the padding trees' leaves point at a zero codeword
+            words = np.concatenate([words, np.zeros((1, words.shape[1]), words.dtype)])
+            exps = None if exps is None else np.concatenate([exps, np.zeros(1, exps.dtype)])
+        head = (f"\n// ---- cascade {i}: {cas.n_trees} trees of depth {cas.depth}, "
+                f"{cas.feature_pool_size} feature-pool pixels; VQ leaves: {code.size} codewords "
+                f"Q{cas.leaf_frac}, << {cas.leaf_shift} to Q SHAPE_FRAC\n")
+        lines += [f"constexpr int C{i}_CODEWORDS = {len(words)};",
+                  f"constexpr int C{i}_LEAF_FRAC = {cas.leaf_frac};  // of the codewords",
+                  f"constexpr int C{i}_LEAF_SHIFT = {cas.leaf_shift};  // SHAPE_FRAC - "
+                  f"C{i}_LEAF_FRAC",
+                  f"constexpr int C{i}_SUM_BITS = {cas.leaf_sum_bits};  // holds any sum of one "
+                  "codeword per tree"]
+        arrays.append(("codeword_idx_t", f"C{i}_LEAF_CODE[C{i}_TREES][1 << C{i}_DEPTH]",
+                       _pad_trees(code.index, cas.n_trees, factor, code.size),
+                       "per tree and leaf: the index of its codeword"))
+        arrays.append(("leaf_t", f"C{i}_CODEBOOK[C{i}_CODEWORDS][2 * N_LANDMARKS]", words,
+                       f"the codewords: 2N = {words.shape[1]} shape increments each"))
+        if exps is not None:
+            arrays.append(("leaf_exp_t", f"C{i}_CODEWORD_EXP[C{i}_CODEWORDS]", exps,
+                           "per codeword: its left shift to Q C<c>_LEAF_FRAC (per-leaf scales)"
+                           .replace("<c>", str(i))))
+    else:
+        head = (f"\n// ---- cascade {i}: {cas.n_trees} trees of depth {cas.depth}, "
+                f"{cas.feature_pool_size} feature-pool pixels; DL leaves: {code.nonzeros} "
+                f"coefficients Q{code.code_frac} over {code.size} atoms Q{code.atom_frac}\n")
+        lines += [f"constexpr int C{i}_ATOMS = {code.size};",
+                  f"constexpr int C{i}_NONZEROS = {code.nonzeros};  // coefficients per leaf",
+                  f"constexpr int C{i}_CODE_FRAC = {code.code_frac};",
+                  f"constexpr int C{i}_ATOM_FRAC = {code.atom_frac};",
+                  f"constexpr int C{i}_DECODE_SHIFT = {code.decode_shift};  // C{i}_ATOM_FRAC + "
+                  f"C{i}_CODE_FRAC - SHAPE_FRAC",
+                  f"constexpr int C{i}_LEAF_SHIFT = 0;  // DL: the increment reaches Q "
+                  f"SHAPE_FRAC by C{i}_DECODE_SHIFT",
+                  f"constexpr int C{i}_SUM_BITS = {code.code_sum_bits};  // holds any sum of "
+                  "the coefficients of one leaf per tree"]
+        arrays += [
+            ("atom_idx_t", f"C{i}_CODE_ATOM[C{i}_TREES][1 << C{i}_DEPTH][C{i}_NONZEROS]",
+             _pad_trees(code.atom_idx, cas.n_trees, factor),
+             "per tree, leaf and slot: the atom of a coefficient"),
+            ("leaf_t", f"C{i}_CODE[C{i}_TREES][1 << C{i}_DEPTH][C{i}_NONZEROS]",
+             _pad_trees(code.codes_q, cas.n_trees, factor), "... and the coefficient"),
+            ("atom_t", f"C{i}_DICTIONARY[2 * N_LANDMARKS][C{i}_ATOMS]", code.atoms_q,
+             "the dictionary: one atom per column"),
+        ]
+    text = head + "\n".join(lines) + "\n"
+    for ctype, decl, values, doc in arrays:
+        if doc:
+            text += f"// {doc}\n"
+        text += f"static const {ctype} {decl} = {_c_init(np.asarray(values))};\n"
+    return text
+
+
+def _codebook_cascade_call(i: int, cas, storage: str, factor: int) -> str:
+    """The top function's call of a VQ or DL cascade, with the pragmas of its memories."""
+    code = cas.codebook
+    if code.method == "vq":
+        what = f"VQ leaves, {code.size} codewords" + (
+            "\n    // (in one dual-port ROM: the tree lanes share its two ports)" if factor > 2
+            else "")
+        roms = [f"C{i}_LEAF_CODE", f"C{i}_CODEBOOK"]
+        per_tree = [f"C{i}_LEAF_CODE"]
+        targs = f", C{i}_CODEWORDS"
+        args = f"C{i}_LEAF_CODE, C{i}_CODEBOOK, " + (f"C{i}_CODEWORD_EXP, "
+                                                       if code.codeword_exp is not None else "")
+    else:
+        what = f"DL leaves, {code.nonzeros} of {code.size} atoms"
+        roms = [f"C{i}_CODE_ATOM", f"C{i}_CODE", f"C{i}_DICTIONARY"]
+        per_tree = [f"C{i}_CODE_ATOM", f"C{i}_CODE"]
+        targs = f", C{i}_ATOMS, C{i}_NONZEROS, C{i}_DECODE_SHIFT"
+        args = f"C{i}_CODE_ATOM, C{i}_CODE, C{i}_DICTIONARY, "
+    lines = [f"    // cascade {i}: {cas.n_trees} trees of depth {cas.depth}, "
+             f"{cas.feature_pool_size} pool pixels, {what}"]
+    lines += [f"#pragma HLS BIND_STORAGE variable={a} type=rom_2p impl={storage}" for a in roms]
+    if factor > 1:
+        lines += [f"#pragma HLS ARRAY_PARTITION variable={a} type=cyclic factor={factor} dim=1"
+                  for a in [f"C{i}_SPLIT_A", f"C{i}_SPLIT_B", f"C{i}_THRESH"] + per_tree]
+    lines.append(f"    cascade<C{i}_TREES, C{i}_DEPTH, C{i}_POOL, C{i}_LEAF_SHIFT, C{i}_SUM_BITS,"
+                 f"\n            {targs.lstrip(', ')}>(\n        C{i}_ANCHOR, C{i}_DELTA_X, "
+                 f"C{i}_DELTA_Y, C{i}_SPLIT_A, C{i}_SPLIT_B, C{i}_THRESH,\n        {args}image, "
+                 "box, cur);")
     return "\n".join(lines) + "\n"
 
 
@@ -623,7 +810,8 @@ def _header(e: _Export) -> str:
     return render(template("ert/kernel.h.tmpl"), {
         **e.common(), "banner": e.banner("//", f"{e.ident}.h: top-level signature"),
         "includes": _AP_INCLUDE if e.ap_types else "#include <cstdint>",
-        "type_note": e.type_note, "typedefs": _typedefs(e.types, e.ap_types),
+        "type_note": e.type_note,
+        "typedefs": _typedefs(e.types, e.ap_types, codebook_method(e.fixed)),
         "constants": _constants(e),
         "leaves_doc": ("\n// leaves: m_axi (bundle gmem1), the LEAF_WORDS leaf values of "
                        "tb_data/leaves.bin, which the\n// host copies to device memory."
@@ -683,9 +871,8 @@ def _kernel(e: _Export) -> str:
         leaf = {"leaf_tparam": "",
                 "leaf_param": "const leaf_t leaves[TREES][1 << DEPTH][2 * N_LANDMARKS]",
                 "leaf_read": "leaves[t][leaf_of[t]][j]", "leaf_row": "leaves[t][leaf_of[t]][0]"}
-    return render(template("ert/kernel.cpp.tmpl"), {
-        **e.common(), **leaf, "banner": e.banner("//", f"{e.ident}.cpp: the kernel"),
-        "leaf_sum_type": (_LEAF_SUM_AP if e.ap_types else _LEAF_SUM_STD),
+    values = {
+        **leaf,
         "exp_param": (",\n                    const leaf_exp_t leaf_exp[TREES][1 << DEPTH]"
                       if _has_exps(e.fixed) else ""),
         "leaf_term": (("shift_leaf(static_cast<leaf_sum_t<SUM_BITS>>(" + leaf["leaf_read"]
@@ -693,6 +880,13 @@ def _kernel(e: _Export) -> str:
                        "static_cast<int>(leaf_exp[t][leaf_of[t]]))")
                       if _has_exps(e.fixed)
                       else "static_cast<leaf_sum_t<SUM_BITS>>(" + leaf["leaf_read"] + ")"),
+        **_codebook_kernel_values(e.fixed),
+    }
+    step = "dl_sum.inc.tmpl" if codebook_method(e.fixed) == "dl" else "leaf_sum.inc.tmpl"
+    values["leaf_step"] = render(template(f"ert/{step}"), values, step).removesuffix("\n")
+    return render(template("ert/kernel.cpp.tmpl"), {
+        **e.common(), **values, "banner": e.banner("//", f"{e.ident}.cpp: the kernel"),
+        "leaf_sum_type": (_LEAF_SUM_AP if e.ap_types else _LEAF_SUM_STD),
         "leaf_of_partition": (f"\n#pragma HLS ARRAY_PARTITION variable=leaf_of type=cyclic "
                               f"factor={e.factor} dim=1" if e.factor > 1 else ""),
         "interface_pragmas": "\n".join(interface),
@@ -726,7 +920,11 @@ def _readme(e: _Export) -> str:
     n = fixed.n_landmarks
     cascade_rows = "\n".join(
         f"| cascade {i} | {c.n_trees} trees, depth {c.depth}, pool {c.feature_pool_size}, "
-        f"leaves Q{c.leaf_frac} |" for i, c in enumerate(fixed.cascades))
+        + (f"leaves Q{c.leaf_frac}" if c.codebook is None else
+           f"VQ leaves: {c.codebook.size} codewords Q{c.leaf_frac}" if c.codebook.method == "vq"
+           else f"DL leaves: {c.codebook.nonzeros} coefficients Q{c.codebook.code_frac} over "
+                f"{c.codebook.size} atoms Q{c.codebook.atom_frac}")
+        + " |" for i, c in enumerate(fixed.cascades))
     leaves_interface = ""
     if e.ddr:
         leaves_interface = (f"- `leaves`: m_axi (bundle gmem1), {e.offsets[-1]} `leaf_t` values "
@@ -792,6 +990,7 @@ def _config(e: _Export, extra_config: dict | None) -> str:
             "leaf_shift": [c.leaf_shift for c in fixed.cascades],
             "kernel_trees": [padded_trees(c.n_trees, e.factor) for c in fixed.cascades],
             "leaf_sum_bits": [c.leaf_sum_bits for c in fixed.cascades],
+            **_codebook_config(fixed),
             "recip": int(fixed.recip),
             "recip_bits": fixed.recip_bits,
             "splits": int(sum(c.thresh_q.size for c in fixed.cascades)),
@@ -839,6 +1038,20 @@ def _render_files(e: _Export, extra_config: dict | None) -> dict:
     files[MARKER] = ("This folder was written by hwcodesign.emit.export_hls; a new export to "
                      "the same path replaces it.\n")
     return files
+
+
+def _codebook_config(fixed: FixedERT) -> dict:
+    """hwcodesign.yaml's record of leaf codebooks (ModelDims.codebooks and the fractions)."""
+    method = codebook_method(fixed)
+    if method is None:
+        return {}
+    books = [c.codebook for c in fixed.cascades]
+    if method == "vq":
+        return {"codebooks": [["vq", b.size] for b in books]}
+    return {"codebooks": [["dl", b.size, b.nonzeros] for b in books],
+            "atom_frac": [b.atom_frac for b in books], "code_frac": [b.code_frac for b in books],
+            "decode_shift": [b.decode_shift for b in books],
+            "code_sum_bits": [b.code_sum_bits for b in books]}
 
 
 def _file_rows(ident: str, ddr: bool) -> str:

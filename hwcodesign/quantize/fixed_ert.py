@@ -39,6 +39,32 @@ For each cascade:
 
         cur = acc_overflow(cur + (leaf_sum << leaf_shift), shape_bits)
 
+  With leaf codebooks (``quantize_ert(..., leaf_codebook=)``, one codebook per cascade), step 3
+  reads the leaves through codes:
+
+  - VQ: a leaf holds the index of one of the cascade's K codewords (Q F, ``codeword_bits``,
+    scaled as plain leaves are: per-codeword shifts with per_leaf); the leaf a tree adds is its
+    codeword, ``codeword_q[index] << codeword_exp[index]``, and the rest is step 3 as above
+    (``leaf_sum`` of ``leaf_sum_bits``, ``leaf_shift = S - F``).
+  - DL: a leaf holds alpha pairs (atom a_k, coefficient c_k), c_k Q B in ``code_bits``; the
+    cascade has a dictionary ``atom_q`` (2N, L) Q A in ``atom_bits``.  The reached leaves'
+    coefficients are summed exactly into the L-vector::
+
+        lam[a_k] += c_k          for every tree and slot k            (Q B; an integer of
+                                                                       code_sum_bits <=
+                                                                       code_acc_bits)
+
+     (``code_sum_bits`` holds any sum of one leaf per tree, so the order does not matter;
+     quantizing picks the largest B for which it is at most ``code_acc_bits``).  Then, once
+     per cascade and coordinate j, with r = A + B - S (0 <= r <= 62)::
+
+        dot_j = sum_l atom_q[j][l] * lam[l]                           (Q A + B, exact: |dot_j|
+                                                                       < 2^62 since atom_bits +
+                                                                       code_acc_bits + log2 L
+                                                                       <= 64)
+        step_j = (dot_j + (2^(r-1) if r > 0 else 0)) >> r             (Q S, half up)
+        cur_j = acc_overflow(cur_j + step_j, shape_bits).
+
 Finally, in image pixels (Q O)::
 
         out_x = ((left << S) + w * cur_x) >> (S - O),  out_y likewise with top, h.
@@ -95,6 +121,10 @@ class FixedCascade:
     leaf_frac: int              # fractional bits of this cascade's leaves
     leaf_shift: int             # shape_frac - leaf_frac
     leaf_exp: np.ndarray | None = None  # (T, L) int64 per-leaf left shifts (per_leaf scales)
+    #: the leaves' codebook form (leaf_codebooks.FixedVQLeaves / FixedDLLeaves), None for plain
+    #: leaves.  A VQ cascade's leaves_q / leaf_exp are its codewords per leaf (the arithmetic
+    #: of plain leaves); a DL cascade has no leaf vectors: leaves_q is (T, L, 0), leaf_shift 0.
+    codebook: object = None
 
     @property
     def leaf_values(self) -> np.ndarray:
@@ -124,7 +154,7 @@ class FixedCascade:
 
     @property
     def depth(self) -> int:
-        return int(self.leaves_q.shape[1]).bit_length() - 1
+        return int(self.thresh_q.shape[1] + 1).bit_length() - 1
 
     @property
     def feature_pool_size(self) -> int:
@@ -196,10 +226,14 @@ def _per_leaf(leaves: np.ndarray, spec: QuantSpec) -> tuple[np.ndarray, np.ndarr
     return mantissa.astype(np.int64), exp, frac
 
 
-def quantize_ert(model: ERTModel, spec: QuantSpec | None = None) -> FixedERT:
+def quantize_ert(model: ERTModel, spec: QuantSpec | None = None, *,
+                 leaf_codebook=None) -> FixedERT:
     """Quantize a float model to the integers of ``spec``; raise ConfigError naming the field
-    whose width cannot hold the model's values."""
+    whose width cannot hold the model's values.  ``leaf_codebook`` (CompressedLeaves of
+    ``model``, :func:`hwcodesign.quantize.leaf_codebooks.compress_leaves`) replaces every
+    cascade's leaves by its VQ or DL codes (see the module notes)."""
     spec = spec or QuantSpec()
+    codes = _leaf_codes(model, leaf_codebook, spec)
     s = spec.shape_frac
     mean = model.mean_shape.astype(np.float64)
     mean_q = _quantize(mean, s)
@@ -230,8 +264,12 @@ def quantize_ert(model: ERTModel, spec: QuantSpec | None = None) -> FixedERT:
         thresh = np.nan_to_num(thresh, nan=t_hi, posinf=t_hi, neginf=t_lo)
         # pixel differences lie in [-255, 255]: clipping to [-256, 255] keeps every decision
         thresh_q = np.clip(thresh, max(t_lo, -256), min(t_hi, 255)).astype(np.int64)
-        leaf_exp = None
-        if spec.leaf_scale == "per_leaf":
+        leaf_exp, code = None, codes[c]
+        if code is not None and code.method == "vq":
+            leaves_q, leaf_exp, frac = code.leaves_q(), code.leaf_exp(), code.frac
+        elif code is not None:   # DL: no leaf vectors; the increment arrives at Q S
+            leaves_q, frac = np.zeros(cas.leaves.shape[:2] + (0,), np.int64), s
+        elif spec.leaf_scale == "per_leaf":
             leaves_q, leaf_exp, frac = _per_leaf(cas.leaves, spec)
         elif frac >= 0:
             leaves_q = _quantize(cas.leaves, frac)
@@ -240,9 +278,26 @@ def quantize_ert(model: ERTModel, spec: QuantSpec | None = None) -> FixedERT:
         cascades.append(FixedCascade(
             anchor_idx=cas.anchor_idx.astype(np.int64), deltas_q=deltas_q,
             split_idx=cas.split_idx.astype(np.int64), thresh_q=thresh_q,
-            leaves_q=sat(leaves_q, spec.leaf_bits), leaf_frac=frac, leaf_shift=s - frac,
-            leaf_exp=leaf_exp))
+            leaves_q=leaves_q if code is not None else sat(leaves_q, spec.leaf_bits),
+            leaf_frac=frac, leaf_shift=s - frac, leaf_exp=leaf_exp, codebook=code))
         if cascades[-1].leaf_sum_bits + cascades[-1].leaf_shift > 62:
             raise ConfigError(f"quant spec: cascade {c}'s leaf sum << {s - frac} would need more "
                               "than 62 bits; lower shape_frac or leaf_bits")
     return FixedERT(spec, mean_q, fq, recip, cascades)
+
+
+def _leaf_codes(model: ERTModel, leaf_codebook, spec: QuantSpec) -> list:
+    """Per cascade, the integer codes of ``leaf_codebook`` (None everywhere without one)."""
+    if leaf_codebook is None:
+        return [None] * model.n_cascades
+    from .leaf_codebooks import CompressedLeaves, quantize_leaf_codes
+
+    if not isinstance(leaf_codebook, CompressedLeaves):
+        raise ConfigError(f"leaf_codebook must be CompressedLeaves (compress_leaves), got "
+                          f"{type(leaf_codebook).__name__}")
+    source = leaf_codebook.model
+    if source.n_cascades != model.n_cascades or any(
+            a.leaves.shape != b.leaves.shape for a, b in zip(source.cascades, model.cascades)):
+        raise ConfigError("leaf_codebook was fitted to another model (its cascades' leaf "
+                          "tables differ in number or shape)")
+    return quantize_leaf_codes(leaf_codebook, spec)

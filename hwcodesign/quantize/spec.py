@@ -27,6 +27,10 @@ _RANGES = {
     "delta_frac": (2, 22),
     "leaf_bits": (4, 24),
     "leaf_exp_bits": (1, 5),
+    "codeword_bits": (4, 24),
+    "atom_bits": (4, 24),
+    "code_bits": (4, 24),
+    "code_acc_bits": (8, 40),
     "threshold_bits": (9, 16),
     "out_frac": (0, 16),
 }
@@ -53,6 +57,11 @@ class QuantSpec:
       ``leaf_bits`` significant bits; the kernel shifts a leaf as it adds it.
     - ``threshold_bits``: split thresholds, stored as the integer floor(t) (exact: pixel
       differences are integers) clipped to the pixel-difference range.
+    - leaf codebooks (``quantize_ert(..., leaf_codebook=)``, unused otherwise):
+      ``codeword_bits``: VQ codewords, scaled like plain leaves (``leaf_scale``, per-codeword
+      shifts of ``leaf_exp_bits`` with ``per_leaf``); ``atom_bits``: DL dictionary entries;
+      ``code_bits``: DL coefficients; ``code_acc_bits``: the most bits a DL cascade's sum of
+      coefficients (its L-vector) may need -- the coefficients' scale is chosen to fit it.
     - ``out_frac``: fractional bits of the output landmarks in image pixels (int32).
     Pixels are uint8.  The defaults fit DSP48 multipliers (27 x 18 bits: the feature offsets
     take the 24-bit side, p and q the 18-bit one) and keep the sample positions as precise as
@@ -73,6 +82,10 @@ class QuantSpec:
     leaf_scale: str = "per_leaf"
     leaf_exp_bits: int = 4
     threshold_bits: int = 9
+    codeword_bits: int = 16
+    atom_bits: int = 16
+    code_bits: int = 16
+    code_acc_bits: int = 32
     acc_overflow: str = "saturate"
     out_frac: int = 8
 

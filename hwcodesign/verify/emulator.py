@@ -4,7 +4,9 @@ It computes exactly the integer arithmetic of :mod:`hwcodesign.quantize.fixed_er
 kernel's), in numpy int64, and counts what the hardware does: multiplies, comparisons, leaf
 additions, image reads and bytes read from each memory, per cascade.  The counters increase with
 the operations the emulator actually performs (element counts of its array operations), so a
-test can hold them against the cost model's formulas.
+test can hold them against the cost model's formulas.  Leaf codebooks (a cascade's
+``codebook``): VQ leaves are added as plain leaves (their codewords), DL leaves through the
+L-vector and the dictionary product (:func:`_dl_step`), with their own counters.
 """
 
 from __future__ import annotations
@@ -18,6 +20,9 @@ from ..quantize.fixed_ert import FixedERT, sat, wrap
 
 COUNTER_KEYS = ("transform_macs", "feature_macs", "comparisons", "leaf_adds", "image_reads",
                 "bytes_image", "bytes_splits", "bytes_leaves", "bytes_leaf_exps", "bytes_pool")
+#: counted as well (every cascade) when the model has leaf codebooks: DL coefficient adds into
+#: the L-vector, DL dictionary-product MACs, and codeword / atom bytes read
+CODEBOOK_KEYS = ("code_adds", "decode_macs", "bytes_codebook")
 
 
 def index_bytes(count: int) -> int:
@@ -35,12 +40,13 @@ class Counters:
 
     def add(self, cascade: int, count: dict) -> None:
         if cascade == len(self.per_cascade):
-            self.per_cascade.append(dict.fromkeys(COUNTER_KEYS, 0))
+            self.per_cascade.append(dict.fromkeys(count, 0))
         for key, value in count.items():
-            self.per_cascade[cascade][key] += value
+            self.per_cascade[cascade][key] = self.per_cascade[cascade].get(key, 0) + value
 
     def total(self) -> dict:
-        out = {k: sum(c[k] for c in self.per_cascade) for k in COUNTER_KEYS}
+        keys = dict.fromkeys(k for c in self.per_cascade for k in c) or dict.fromkeys(COUNTER_KEYS)
+        out = {k: sum(c.get(k, 0) for c in self.per_cascade) for k in keys}
         out["output_macs"] = self.output_macs
         return out
 
@@ -77,8 +83,10 @@ def emulate(fixed: FixedERT, images, boxes=None, counters: Counters | None = Non
     rows = np.arange(faces)[:, None]
     leaf_bytes = (spec.leaf_bits + 7) // 8
     exp_bytes = (spec.leaf_exponent_bits + 7) // 8  # 0 without per-leaf shifts
+    keys = COUNTER_KEYS + (CODEBOOK_KEYS if any(c.codebook is not None for c in fixed.cascades)
+                           else ())
     for ci, cas in enumerate(fixed.cascades):
-        count = dict.fromkeys(COUNTER_KEYS, 0)
+        count = dict.fromkeys(keys, 0)
         # 1. similarity from the mean shape to the current shape
         if n > 1:
             dot_p = cur[:, :, 0] @ fqx + cur[:, :, 1] @ fqy
@@ -130,14 +138,29 @@ def emulate(fixed: FixedERT, images, boxes=None, counters: Counters | None = Non
             count["comparisons"] += go_left.size
             count["bytes_splits"] += go_left.size * split_bytes
         leaf = node - n_split  # (B, T)
-        leaves = cas.leaf_values.reshape(t * (n_split + 1), 2 * n)
         flat_cur = cur.reshape(faces, 2 * n)
-        chosen = leaf + (np.arange(t) * (n_split + 1))
-        flat_cur = _accumulate(flat_cur, leaves, chosen, cas.leaf_shift, acc_bits,
-                               spec.acc_overflow, cas.leaf_bound)
-        count["leaf_adds"] += faces * t * 2 * n
-        count["bytes_leaves"] += faces * t * 2 * n * leaf_bytes
-        count["bytes_leaf_exps"] += faces * t * exp_bytes
+        code = cas.codebook
+        if code is not None and code.method == "dl":
+            flat_cur = _dl_step(flat_cur, code, leaf, acc_bits, spec.acc_overflow)
+            count["code_adds"] += faces * t * code.nonzeros
+            count["decode_macs"] += faces * 2 * n * code.size
+            count["leaf_adds"] += faces * 2 * n
+            count["bytes_leaves"] += faces * t * code.nonzeros * (
+                index_bytes(code.size) + (spec.code_bits + 7) // 8)
+            count["bytes_codebook"] += faces * 2 * n * code.size * ((spec.atom_bits + 7) // 8)
+        else:
+            leaves = cas.leaf_values.reshape(t * (n_split + 1), 2 * n)
+            chosen = leaf + (np.arange(t) * (n_split + 1))
+            flat_cur = _accumulate(flat_cur, leaves, chosen, cas.leaf_shift, acc_bits,
+                                   spec.acc_overflow, cas.leaf_bound)
+            count["leaf_adds"] += faces * t * 2 * n
+            if code is None:
+                count["bytes_leaves"] += faces * t * 2 * n * leaf_bytes
+                count["bytes_leaf_exps"] += faces * t * exp_bytes
+            else:  # VQ: the leaf's code, then its codeword (and the codeword's shift)
+                count["bytes_leaves"] += faces * t * index_bytes(code.size)
+                count["bytes_codebook"] += faces * t * (
+                    2 * n * ((spec.codeword_bits + 7) // 8) + exp_bytes)
         cur = flat_cur.reshape(faces, n, 2)
         if counters is not None:
             counters.add(ci, count)
@@ -163,6 +186,26 @@ def _accumulate(cur, leaves, chosen, shift, bits, overflow, leaf_bound):
     onehot.reshape(-1)[(np.arange(faces)[:, None] * leaves.shape[0] + chosen).reshape(-1)] = 1
     total = (onehot @ leaves.astype(dtype)).astype(np.int64) << np.int64(shift)
     return wrap(cur + total, bits) if overflow == "wrap" else sat(cur + total, bits)
+
+
+def _dl_step(cur, code, leaf, bits, overflow):
+    """cur (B, 2N) plus a DL cascade's increment for the reached leaves ``leaf`` (B, T): the
+    L-vector of summed coefficients, the dictionary product, the rounding shift, the overflow
+    rule once (step 3, DL, of the spec).
+
+    The L-vector is a bincount with float64 weights, exact because every partial sum is an
+    integer below ``code_bound`` < 2^(code_acc_bits - 1) <= 2^39; the product is int64 and
+    cannot overflow (quantizing checked atom_bits + code_acc_bits + log2 L <= 64)."""
+    faces, trees = leaf.shape
+    t = np.arange(trees)
+    idx, val = code.atom_idx[t, leaf], code.codes_q[t, leaf]          # (B, T, alpha)
+    flat = (np.arange(faces)[:, None, None] * code.size + idx).reshape(-1)
+    lam = np.bincount(flat, weights=val.reshape(-1).astype(np.float64),
+                      minlength=faces * code.size).astype(np.int64).reshape(faces, code.size)
+    dot = lam @ code.atoms_q.T                                          # (B, 2N) int64
+    r = code.decode_shift
+    step = (dot + (np.int64(1) << np.int64(r - 1) if r > 0 else 0)) >> np.int64(r)
+    return wrap(cur + step, bits) if overflow == "wrap" else sat(cur + step, bits)
 
 
 def to_pixels(landmarks_q: np.ndarray, out_frac: int) -> np.ndarray:

@@ -26,7 +26,7 @@ from ..quantize import FixedERT, QuantSpec
 from .csim import find_ap_types, run_testbench
 from .emulator import Counters, emulate
 
-MAC_KEYS = ("transform_macs", "feature_macs", "output_macs")
+MAC_KEYS = ("transform_macs", "feature_macs", "output_macs", "decode_macs")
 
 
 def export_verified(fixed: FixedERT, out_dir: str | os.PathLike, *, target, design: HLSDesign,
@@ -114,7 +114,8 @@ def verify_project(project_dir: str | os.PathLike, *, target: str | None = None,
         target = load_target(target or config["target"]["name"])
         clock = config["target"].get("clock_mhz")
         dims = ModelDims(model["landmarks"], list(zip(model["trees"], model["depths"],
-                                                      model["feature_pool_sizes"])))
+                                                      model["feature_pool_sizes"])),
+                         model.get("codebooks") or ())
         design = HLSDesign.from_mapping({**config.get("design_estimated", {}),
                                          "trees_in_parallel": design_cfg["trees_in_parallel"],
                                          "leaf_storage": design_cfg["leaf_storage"],
@@ -145,7 +146,7 @@ def verify_project(project_dir: str | os.PathLike, *, target: str | None = None,
     report.checks.append(Check("latency", ok, f"{latency:.4f} ms/face at "
                                f"{design.clock_mhz or target.clock_mhz:g} MHz "
                                f"({est.faces_per_second:,.0f} faces/s), {budget}"))
-    macs = int(sum(analytic[k] for k in MAC_KEYS))
+    macs = int(sum(analytic.get(k, 0) for k in MAC_KEYS))
     ok = mac_budget is None or macs <= mac_budget
     budget = "no budget" if mac_budget is None else f"budget {mac_budget:,}"
     report.checks.append(Check("MACs", ok, f"{macs:,} per face, {budget}"))

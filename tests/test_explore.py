@@ -175,6 +175,29 @@ def test_trial_metrics_come_from_the_emulator_and_estimator(dlib_faces):
         ev.evaluate(bad)
 
 
+def test_leaf_codebook_trials_count_their_decode_and_shrink_the_model(dlib_faces):
+    from hwcodesign.explore.objectives import ERTEvaluator
+
+    space = load_space(__import__("hwcodesign.explore.space", fromlist=["x"])
+                       .default_space_path().with_name("ert_codebooks.yaml"))
+    assert {"leaf_codebook.method", "leaf_codebook.atoms"} <= set(space.varied())
+    small = {"train.cascade_depth": 6, "train.tree_depth": 3,
+             "train.num_trees_per_cascade_level": 50, "quant.leaf_bits": 16,
+             "hls.trees_in_parallel": 1, "hls.leaf_storage": "bram"}
+    ev = ERTEvaluator(space)
+    plain = ev.evaluate(space.complete({**small, "leaf_codebook.method": "none"}))
+    dl = ev.evaluate(space.complete({**small, "leaf_codebook.method": "dl",
+                                     "leaf_codebook.atoms": 8, "leaf_codebook.nonzeros": 1}),
+                     model=plain.artifacts["model"])
+    assert plain.metrics["counts_match"] is True and dl.metrics["counts_match"] is True
+    # the DL decode is one 2N x L product per cascade
+    assert dl.metrics["macs"] - plain.metrics["macs"] == 6 * 2 * 68 * 8
+    assert dl.metrics["model_bytes"] < plain.metrics["model_bytes"] / 4
+    with pytest.raises(ConfigError, match="leaf_storage = 'ddr' is not available"):
+        ev.evaluate(space.complete({**small, "leaf_codebook.method": "vq",
+                                    "leaf_codebook.codewords": 16, "hls.leaf_storage": "ddr"}))
+
+
 def test_missing_default_data_is_a_clear_error(monkeypatch, tmp_path):
     from hwcodesign.explore import datasets
 

@@ -19,11 +19,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ConfigError
+from ..verify.project import MAC_KEYS
 from .space import SearchSpace, quant_fields, section
 
 #: estimator memories that hold working data, not model constants
 WORK_MEMORIES = ("leaf_index", "features", "shape")
-MAC_KEYS = ("transform_macs", "feature_macs", "output_macs")
 
 
 @dataclass
@@ -90,6 +90,10 @@ def check_design(config: dict) -> None:
     if lanes > trees:
         raise ConfigError(f"hls.trees_in_parallel = {lanes} is outside its allowed range "
                           f"[1, {trees}] (train.num_trees_per_cascade_level)")
+    method = section(config, "leaf_codebook").get("method", "none")
+    if method != "none" and hls.get("leaf_storage") == "ddr":
+        raise ConfigError(f"hls.leaf_storage = 'ddr' is not available with leaf_codebook.method "
+                          f"= {method!r} (codebook memories are on chip): use bram, uram or auto")
 
 
 def build_fixed(model, config: dict, train_samples, clock: _Clock | None = None):
@@ -121,7 +125,7 @@ def ert_cost_metrics(fixed, design, target, counters=None) -> tuple[dict, object
 
     est = estimate(ModelDims.of(fixed), Widths.of(fixed.spec), design, target)
     ops = est.operations
-    macs = int(sum(ops[k] for k in MAC_KEYS))
+    macs = int(sum(ops.get(k, 0) for k in MAC_KEYS))
     bits = sum(m["bits"] for m in est.memories if m["name"] not in WORK_MEMORIES)
     metrics = {
         "latency_ms": float(est.latency_ms),
@@ -129,7 +133,8 @@ def ert_cost_metrics(fixed, design, target, counters=None) -> tuple[dict, object
         **{k: int(est.resources[k]) for k in ("bram18", "uram", "dsps", "luts", "ffs")},
         "model_bytes": int(-(-bits // 8)),
         "macs": macs,
-        "ops": macs + int(ops["comparisons"]) + int(ops["leaf_adds"]),
+        "ops": macs + int(ops["comparisons"]) + int(ops["leaf_adds"])
+        + int(ops.get("code_adds", 0)),
         "leaf_storage": est.leaf_storage,
         "fits_target": bool(est.fits()),
         "max_utilization": float(max((v for v in est.utilization().values()

@@ -43,13 +43,13 @@ emulator in int64 with the same results.
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
-from .._io import atomic_write_text, read_yaml
 from ..errors import ConfigError
 from .fixed_ert import sat
+from .specfile import SpecFile
 
 #: allowed range (inclusive) of every integer field
 _RANGES = {
@@ -71,7 +71,7 @@ MAX_SHIFT = 31
 
 
 @dataclass(frozen=True)
-class ConvQuantSpec:
+class ConvQuantSpec(SpecFile):
     """Widths (``*_bits``, signed) and fractional bits (``*_frac``) of the fixed-point codebook
     convolution (see the module notes for the arithmetic).
 
@@ -97,20 +97,10 @@ class ConvQuantSpec:
     out_bits: int = 16
     out_frac: int = 8
 
+    WHAT = "conv quant spec"
+
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if f.name in _RANGES:
-                lo, hi = _RANGES[f.name]
-                if isinstance(value, bool) or not isinstance(value, int):
-                    raise ConfigError(f"conv quant spec: {f.name} must be an integer in "
-                                      f"[{lo}, {hi}], got {value!r}")
-                if not lo <= value <= hi:
-                    raise ConfigError(f"conv quant spec: {f.name} = {value} is outside its "
-                                      f"allowed range [{lo}, {hi}]")
-            elif value not in _CHOICES[f.name]:
-                raise ConfigError(f"conv quant spec: {f.name} must be one of "
-                                  f"{', '.join(_CHOICES[f.name])}, got {value!r}")
+        self.check_fields(_RANGES, _CHOICES)
         if self.input_bits + self.weight_bits > 31:
             raise ConfigError(f"conv quant spec: input_bits + weight_bits ({self.input_bits} + "
                               f"{self.weight_bits}) must be at most 31 (products in 32 bits)")
@@ -120,37 +110,6 @@ class ConvQuantSpec:
         if self.out_frac > self.response_frac:
             raise ConfigError(f"conv quant spec: out_frac ({self.out_frac}) must not exceed "
                               f"response_frac ({self.response_frac})")
-
-    @classmethod
-    def from_mapping(cls, values, source: str = "conv quant spec") -> "ConvQuantSpec":
-        """From a mapping (e.g. parsed YAML); unknown keys are refused with the known ones."""
-        if values is None:
-            values = {}
-        if not isinstance(values, dict):
-            raise ConfigError(f"{source}: expected a mapping of field: value")
-        known = [f.name for f in fields(cls)]
-        unknown = [k for k in values if k not in known]
-        if unknown:
-            raise ConfigError(f"{source}: unknown field {unknown[0]!r}; known fields: "
-                              + ", ".join(known))
-        try:
-            return cls(**values)
-        except ConfigError as exc:
-            raise ConfigError(f"{source}: {exc}") from None
-
-    @classmethod
-    def load(cls, path: str | os.PathLike) -> "ConvQuantSpec":
-        """Read a spec from YAML (``yaml.safe_load``)."""
-        return cls.from_mapping(read_yaml(path, "conv quant spec"), str(path))
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    def save(self, path: str | os.PathLike) -> None:
-        """Write the spec as YAML, atomically."""
-        import yaml
-
-        atomic_write_text(path, yaml.safe_dump(self.to_dict(), sort_keys=False))
 
 
 @dataclass

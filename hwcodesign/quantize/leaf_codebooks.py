@@ -37,12 +37,13 @@ import math
 import os
 import time
 import warnings
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from ..ert.model import Cascade, ERTModel
 from ..errors import ConfigError, DatasetError
+from .specfile import SpecFile
 
 METHODS = ("vq", "dl")
 
@@ -59,7 +60,7 @@ FINETUNE_TARGETS = ("residual", "teacher")
 
 
 @dataclass(frozen=True)
-class LeafCodebookSpec:
+class LeafCodebookSpec(SpecFile):
     """How to compress the leaves of every cascade.
 
     - ``method``: ``"vq"`` or ``"dl"``.
@@ -88,18 +89,13 @@ class LeafCodebookSpec:
     finetune_jitter: int = 0
     seed: int = 0
 
+    WHAT = "leaf codebook"
+
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ConfigError(f"leaf codebook: method must be one of {', '.join(METHODS)}, got "
                               f"{self.method!r}")
-        for name, (lo, hi) in _RANGES.items():
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-                raise ConfigError(f"leaf codebook: {name} must be an integer in [{lo}, {hi}], "
-                                  f"got {value!r}")
-            if not lo <= value <= hi:
-                raise ConfigError(f"leaf codebook: {name} = {value} is outside its allowed "
-                                  f"range [{lo}, {hi}]")
+        self.check_fields(_RANGES)
         if self.method == "dl" and self.nonzeros > self.atoms:
             raise ConfigError(f"leaf codebook: nonzeros = {self.nonzeros} is outside its allowed "
                               f"range [1, atoms = {self.atoms}]")
@@ -110,28 +106,6 @@ class LeafCodebookSpec:
         if isinstance(r, bool) or not isinstance(r, (int, float)) or not math.isfinite(r) \
                 or not r > 0:
             raise ConfigError(f"leaf codebook: finetune_ridge must be a number > 0, got {r!r}")
-
-    @classmethod
-    def from_mapping(cls, values, source: str = "leaf codebook") -> "LeafCodebookSpec":
-        """From a mapping (e.g. parsed YAML); unknown keys are refused with the known ones."""
-        if isinstance(values, cls):
-            return values
-        if values is None:
-            values = {}
-        if not isinstance(values, dict):
-            raise ConfigError(f"{source}: expected a mapping of field: value")
-        known = [f.name for f in fields(cls)]
-        unknown = [k for k in values if k not in known]
-        if unknown:
-            raise ConfigError(f"{source}: unknown field {unknown[0]!r}; known fields: "
-                              + ", ".join(known))
-        try:
-            return cls(**values)
-        except ConfigError as exc:
-            raise ConfigError(f"{source}: {exc}") from None
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
     def label(self) -> str:
         """Short text, e.g. ``vq K=256`` or ``dl L=64 alpha=2``."""

@@ -9,11 +9,10 @@ for the arithmetic itself.
 
 from __future__ import annotations
 
-import os
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass
 
-from .._io import atomic_write_text, read_yaml
 from ..errors import ConfigError
+from .specfile import SpecFile
 
 #: allowed range (inclusive) of every integer field
 _RANGES = {
@@ -41,7 +40,7 @@ _CHOICES = {
 
 
 @dataclass(frozen=True)
-class QuantSpec:
+class QuantSpec(SpecFile):
     """Widths (``*_bits``, signed) and fractional bits (``*_frac``) of the fixed-point ERT.
 
     - ``shape_*``: landmark coordinates in unit-box units (mean shape, current shape and the
@@ -89,20 +88,10 @@ class QuantSpec:
     acc_overflow: str = "saturate"
     out_frac: int = 8
 
+    WHAT = "quant spec"
+
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if f.name in _RANGES:
-                lo, hi = _RANGES[f.name]
-                if isinstance(value, bool) or not isinstance(value, int):
-                    raise ConfigError(f"quant spec: {f.name} must be an integer in "
-                                      f"[{lo}, {hi}], got {value!r}")
-                if not lo <= value <= hi:
-                    raise ConfigError(f"quant spec: {f.name} = {value} is outside its allowed "
-                                      f"range [{lo}, {hi}]")
-            elif value not in _CHOICES[f.name]:
-                raise ConfigError(f"quant spec: {f.name} must be one of "
-                                  f"{', '.join(_CHOICES[f.name])}, got {value!r}")
+        self.check_fields(_RANGES, _CHOICES)
         if self.shape_frac >= self.shape_bits - 2:
             raise ConfigError(f"quant spec: shape_frac ({self.shape_frac}) must leave at least 2 "
                               f"integer bits in shape_bits ({self.shape_bits})")
@@ -128,34 +117,3 @@ class QuantSpec:
     def leaf_exponent_bits(self) -> int:
         """Bits of each leaf's shift: ``leaf_exp_bits`` with ``per_leaf`` scales, else 0."""
         return self.leaf_exp_bits if self.leaf_scale == "per_leaf" else 0
-
-    @classmethod
-    def from_mapping(cls, values, source: str = "quant spec") -> "QuantSpec":
-        """From a mapping (e.g. parsed YAML); unknown keys are refused with the known ones."""
-        if values is None:
-            values = {}
-        if not isinstance(values, dict):
-            raise ConfigError(f"{source}: expected a mapping of field: value")
-        known = [f.name for f in fields(cls)]
-        unknown = [k for k in values if k not in known]
-        if unknown:
-            raise ConfigError(f"{source}: unknown field {unknown[0]!r}; known fields: "
-                              + ", ".join(known))
-        try:
-            return cls(**values)
-        except ConfigError as exc:
-            raise ConfigError(f"{source}: {exc}") from None
-
-    @classmethod
-    def load(cls, path: str | os.PathLike) -> "QuantSpec":
-        """Read a spec from YAML (``yaml.safe_load``)."""
-        return cls.from_mapping(read_yaml(path, "quant spec"), str(path))
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    def save(self, path: str | os.PathLike) -> None:
-        """Write the spec as YAML, atomically."""
-        import yaml
-
-        atomic_write_text(path, yaml.safe_dump(self.to_dict(), sort_keys=False))

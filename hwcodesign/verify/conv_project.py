@@ -20,7 +20,6 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import re
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +29,7 @@ from ..emit.hls_conv import (KIND, default_tb_inputs, export_conv_hls, read_tens
 from ..errors import ExportError, VerifyError
 from ..quantize.fixed_conv import ConvQuantSpec, FixedConv
 from .conv_emulator import ConvCounters, dense_fixed, emulate_conv, emulate_dense
-from .csim import BASE_FLAGS, BUILD_DIR, _compile
+from .csim import BASE_FLAGS, BUILD_DIR, _compile, execute_testbench
 
 _MACS_LINE = re.compile(r"^MACS_PER_INPUT (\d+)\s*$", re.M)
 
@@ -141,19 +140,7 @@ def run_conv_testbench(project_dir, *, timeout_s: float = 600.0, build_dir=None)
     ``output`` array.  A testbench that crashes or writes nothing is a VerifyError."""
     root, _ = load_config(project_dir)
     exe = compile_conv_testbench(root, build_dir=build_dir)
-    out_file = exe.with_name(exe.name + ".output.bin")
-    out_file.unlink(missing_ok=True)
-    try:
-        proc = subprocess.run([str(exe), str(root / "tb_data"), str(out_file)],
-                              capture_output=True, text=True, timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        raise VerifyError(f"the testbench {exe} ran longer than {timeout_s:g} s") from None
-    except OSError as exc:
-        raise VerifyError(f"cannot run the testbench {exe}: {exc}") from None
-    if not out_file.is_file():
-        tail = "\n".join((proc.stderr + proc.stdout).strip().splitlines()[-20:])
-        raise VerifyError(f"the testbench {exe} wrote no output (exit status "
-                          f"{proc.returncode}):\n{tail}")
+    proc, out_file = execute_testbench(exe, root / "tb_data", timeout_s)
     try:
         output = read_tensors(out_file)
         expected = read_tensors(root / "tb_data" / "expected.bin")

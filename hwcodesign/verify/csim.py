@@ -204,6 +204,25 @@ def compare(output: np.ndarray, expected: np.ndarray, limit: int = 5):
     return len(diff), first
 
 
+def execute_testbench(exe: Path, tb_data: Path, timeout_s: float):
+    """Run a compiled testbench on ``tb_data``; return (the completed process, the output file
+    it wrote).  A testbench that times out, cannot start or writes nothing is a VerifyError."""
+    out_file = exe.with_name(exe.name + ".output.bin")
+    out_file.unlink(missing_ok=True)
+    try:
+        proc = subprocess.run([str(exe), str(tb_data), str(out_file)],
+                              capture_output=True, text=True, timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        raise VerifyError(f"the testbench {exe} ran longer than {timeout_s:g} s") from None
+    except OSError as exc:
+        raise VerifyError(f"cannot run the testbench {exe}: {exc}") from None
+    if not out_file.is_file():
+        tail = "\n".join((proc.stderr + proc.stdout).strip().splitlines()[-20:])
+        raise VerifyError(f"the testbench {exe} wrote no output (exit status "
+                          f"{proc.returncode}):\n{tail}")
+    return proc, out_file
+
+
 def run_testbench(project_dir, *, binary=None, timeout_s: float = 600.0, **compile_args
                   ) -> CsimResult:
     """Run the testbench on ``tb_data/`` (compiling it first unless ``binary`` is given), read
@@ -214,19 +233,7 @@ def run_testbench(project_dir, *, binary=None, timeout_s: float = 600.0, **compi
 
     root, config = _project(project_dir)
     exe = Path(binary) if binary else compile_testbench(root, **compile_args)
-    out_file = exe.with_name(exe.name + ".output.bin")
-    out_file.unlink(missing_ok=True)
-    try:
-        proc = subprocess.run([str(exe), str(root / "tb_data"), str(out_file)],
-                              capture_output=True, text=True, timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        raise VerifyError(f"the testbench {exe} ran longer than {timeout_s:g} s") from None
-    except OSError as exc:
-        raise VerifyError(f"cannot run the testbench {exe}: {exc}") from None
-    if not out_file.is_file():
-        tail = "\n".join((proc.stderr + proc.stdout).strip().splitlines()[-20:])
-        raise VerifyError(f"the testbench {exe} wrote no output (exit status "
-                          f"{proc.returncode}):\n{tail}")
+    proc, out_file = execute_testbench(exe, root / "tb_data", timeout_s)
     n = config.get("model", {}).get("landmarks")
     try:
         expected = read_landmarks(root / "tb_data" / "expected.bin", n)

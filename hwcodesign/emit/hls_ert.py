@@ -430,6 +430,21 @@ def _merge(base: dict, extra: dict, where: str = "") -> dict:
     return out
 
 
+def _pool_and_split_arrays(i: int, cas, split_idx, thresh_q) -> list[tuple]:
+    """(C type, declaration, values, comment) of cascade i's feature pool and (padded) splits."""
+    splits = f"(1 << C{i}_DEPTH) - 1"
+    return [
+        ("landmark_idx_t", f"C{i}_ANCHOR[C{i}_POOL]", cas.anchor_idx,
+         "the landmark each pool pixel hangs from"),
+        ("delta_t", f"C{i}_DELTA_X[C{i}_POOL]", cas.deltas_q[:, 0], "offsets, Q DELTA_FRAC"),
+        ("delta_t", f"C{i}_DELTA_Y[C{i}_POOL]", cas.deltas_q[:, 1], None),
+        ("pool_idx_t", f"C{i}_SPLIT_A[C{i}_TREES][{splits}]", split_idx[:, :, 0],
+         "per tree and split: the pool pixels compared, pixel[A] - pixel[B] > THRESH"),
+        ("pool_idx_t", f"C{i}_SPLIT_B[C{i}_TREES][{splits}]", split_idx[:, :, 1], None),
+        ("thresh_t", f"C{i}_THRESH[C{i}_TREES][{splits}]", thresh_q, None),
+    ]
+
+
 def _cascade_data(i: int, cas, spec, ddr: bool, offset: int, factor: int) -> str:
     if cas.codebook is not None:
         return _codebook_cascade_data(i, cas, factor)
@@ -453,17 +468,7 @@ def _cascade_data(i: int, cas, spec, ddr: bool, offset: int, factor: int) -> str
     if ddr:
         lines.append(f"constexpr int64_t C{i}_LEAF_OFFSET = {offset};  // first leaf_t of this "
                      "cascade on the leaves port")
-    splits = f"(1 << C{i}_DEPTH) - 1"
-    arrays = [
-        ("landmark_idx_t", f"C{i}_ANCHOR[C{i}_POOL]", cas.anchor_idx,
-         "the landmark each pool pixel hangs from"),
-        ("delta_t", f"C{i}_DELTA_X[C{i}_POOL]", cas.deltas_q[:, 0], "offsets, Q DELTA_FRAC"),
-        ("delta_t", f"C{i}_DELTA_Y[C{i}_POOL]", cas.deltas_q[:, 1], None),
-        ("pool_idx_t", f"C{i}_SPLIT_A[C{i}_TREES][{splits}]", split_idx[:, :, 0],
-         "per tree and split: the pool pixels compared, pixel[A] - pixel[B] > THRESH"),
-        ("pool_idx_t", f"C{i}_SPLIT_B[C{i}_TREES][{splits}]", split_idx[:, :, 1], None),
-        ("thresh_t", f"C{i}_THRESH[C{i}_TREES][{splits}]", thresh_q, None),
-    ]
+    arrays = _pool_and_split_arrays(i, cas, split_idx, thresh_q)
     if not ddr:
         arrays.append(("leaf_t", f"C{i}_LEAF[C{i}_TREES][1 << C{i}_DEPTH][2 * N_LANDMARKS]",
                        leaves_q, f"per tree and leaf: the 2N = {n2} shape increments"))
@@ -558,17 +563,7 @@ def _codebook_cascade_data(i: int, cas, factor: int) -> str:
     lines = [f"constexpr int C{i}_TREES = {padded};{pad_note}",
              f"constexpr int C{i}_DEPTH = {cas.depth};",
              f"constexpr int C{i}_POOL = {cas.feature_pool_size};"]
-    splits = f"(1 << C{i}_DEPTH) - 1"
-    arrays = [
-        ("landmark_idx_t", f"C{i}_ANCHOR[C{i}_POOL]", cas.anchor_idx,
-         "the landmark each pool pixel hangs from"),
-        ("delta_t", f"C{i}_DELTA_X[C{i}_POOL]", cas.deltas_q[:, 0], "offsets, Q DELTA_FRAC"),
-        ("delta_t", f"C{i}_DELTA_Y[C{i}_POOL]", cas.deltas_q[:, 1], None),
-        ("pool_idx_t", f"C{i}_SPLIT_A[C{i}_TREES][{splits}]", split_idx[:, :, 0],
-         "per tree and split: the pool pixels compared, pixel[A] - pixel[B] > THRESH"),
-        ("pool_idx_t", f"C{i}_SPLIT_B[C{i}_TREES][{splits}]", split_idx[:, :, 1], None),
-        ("thresh_t", f"C{i}_THRESH[C{i}_TREES][{splits}]", thresh_q, None),
-    ]
+    arrays = _pool_and_split_arrays(i, cas, split_idx, thresh_q)
     if code.method == "vq":
         words, exps = code.codebook_q, code.codeword_exp
         if padded != cas.n_trees:   # the padding trees' leaves point at a zero codeword

@@ -248,7 +248,7 @@ def _export_conv_hls(args) -> int:
     path, fixed = export_checkpoint_layer(
         args.model, args.out, layer=args.layer, spec=spec,
         input_size=parse_input_size(args.input_size), name=args.name, part=target.part,
-        clock_mhz=float(args.clock_mhz or target.clock_mhz))
+        clock_mhz=float(args.clock_mhz or target.clock_mhz), target=target.name)
     h, w = parse_input_size(args.input_size)
     print(f"{fixed.method.upper()} codebook conv {fixed.in_channels}->{fixed.out_channels} "
           f"{fixed.kernel_size[0]}x{fixed.kernel_size[1]} on {h}x{w}: {fixed.macs(h, w):,} "

@@ -2,13 +2,14 @@
 of the ERT kernel, a roofline for GPUs and its per-layer form over ONNX graphs
 (:mod:`.gpu_roofline`).  Formulas and their limits: ``ESTIMATOR.md``."""
 
+from .conv_estimate import ConvDims, ConvEstimate, estimate_conv
 from .estimate import (Estimate, HLSDesign, ModelDims, Widths, bram18_for, choose_leaf_storage,
                        dsp_for, estimate, index_bits, index_bytes, operation_counts, roofline,
                        uram_for)
 from .gpu_roofline import RooflineReport, graph_macs, roofline_onnx
 from .targets import FPGATarget, GPUTarget, Target, list_targets, load_target
 
-__all__ = ["Estimate", "FPGATarget", "GPUTarget", "HLSDesign", "ModelDims", "RooflineReport",
+__all__ = ["ConvDims", "ConvEstimate", "Estimate", "estimate_conv", "FPGATarget", "GPUTarget", "HLSDesign", "ModelDims", "RooflineReport",
            "Target", "Widths", "bram18_for", "graph_macs", "roofline_onnx", "choose_leaf_storage", "dsp_for", "estimate", "index_bits",
            "index_bytes", "list_targets", "load_target", "operation_counts", "roofline",
            "uram_for"]

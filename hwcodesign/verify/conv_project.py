@@ -58,7 +58,8 @@ def export_verified_conv(fixed: FixedConv, out_dir, *, input_size, structure: st
 def export_checkpoint_layer(checkpoint, out_dir, *, layer: str | None = None,
                             spec: ConvQuantSpec | None = None, input_size=(16, 16),
                             name: str | None = None, part: str = "xczu9eg-ffvb1156-2-e",
-                            clock_mhz: float = 300.0) -> tuple[Path, FixedConv]:
+                            clock_mhz: float = 300.0, target: str | None = None
+                            ) -> tuple[Path, FixedConv]:
     """Quantize one codebook Conv2d of a stage-wise ``checkpoint.pt`` and export it verified
     (:func:`export_verified_conv`); return (project path, the FixedConv)."""
     from ..quantize.fixed_conv import load_checkpoint_layer, quantize_conv
@@ -70,7 +71,9 @@ def export_checkpoint_layer(checkpoint, out_dir, *, layer: str | None = None,
     path = export_verified_conv(fixed, out_dir, input_size=input_size, name=name or layer,
                                 part=part, clock_mhz=clock_mhz,
                                 extra_config={"source": {"checkpoint": str(checkpoint),
-                                                         "layer": layer}})
+                                                         "layer": layer},
+                                              **({"target": {"name": target}} if target
+                                                 else {})})
     return path, fixed
 
 
@@ -179,10 +182,11 @@ def formula_macs(layer: dict, structure: str) -> int:
 
 
 def verify_conv_project(project_dir, *, mac_budget: int | None = None,
-                        latency_budget_ms: float | None = None):
+                        latency_budget_ms: float | None = None, target: str | None = None):
     """Run every check on an exported conv project (see the module notes); a
-    :class:`~hwcodesign.verify.project.VerifyReport`.  There is no latency estimate for conv
-    kernels yet: a latency budget is a failing check that says so, never silently ignored."""
+    :class:`~hwcodesign.verify.project.VerifyReport`.  Latency and resources come from
+    :mod:`hwcodesign.cost.conv_estimate` for ``target`` (default: the one the export recorded);
+    without a target, a latency budget is a failing check that says so, never ignored."""
     from .project import Check, VerifyReport
 
     root, config = load_config(project_dir)
@@ -214,9 +218,25 @@ def verify_conv_project(project_dir, *, mac_budget: int | None = None,
     ok = mac_budget is None or formula <= mac_budget
     budget = "no budget" if mac_budget is None else f"budget {mac_budget:,}"
     report.checks.append(Check("MACs", ok, f"{formula:,} per input, {budget}"))
-    if latency_budget_ms is not None:
-        report.checks.append(Check("latency", False, "no latency estimate for convolution "
-                                   "kernels yet: the budget cannot be checked"))
+    target = target or (config.get("target") or {}).get("name")
+    if target is None:
+        if latency_budget_ms is not None:
+            report.checks.append(Check("latency", False, "the export recorded no target and "
+                                       "none was given (--target): the budget cannot be checked"))
+        return report
+    from ..cost.conv_estimate import ConvDims, estimate_conv
+
+    spec = ConvQuantSpec.from_mapping(config["quant_spec"], f"{root}/hwcodesign.yaml")
+    clock = (config.get("target") or {}).get("clock_mhz")
+    est = estimate_conv(ConvDims.from_layer(layer), spec, target, clock)
+    ok = latency_budget_ms is None or est.latency_ms <= latency_budget_ms
+    budget = "no budget" if latency_budget_ms is None else f"budget {latency_budget_ms:g} ms"
+    report.checks.append(Check("latency", ok, f"{est.latency_ms:.4f} ms per input at "
+                               f"{est.clock_mhz:g} MHz ({est.total_cycles:,} cycles), {budget}"))
+    util = est.utilization()
+    report.checks.append(Check(
+        f"resources on {est.target}", not est.violations(),
+        "; ".join(est.violations()) or ", ".join(f"{k} {100 * v:.1f}%" for k, v in util.items())))
     return report
 
 

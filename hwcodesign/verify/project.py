@@ -104,7 +104,7 @@ def verify_project(project_dir: str | os.PathLike, *, target: str | None = None,
     from .conv_project import is_conv_project, verify_conv_project
 
     if is_conv_project(root):
-        return verify_conv_project(root, mac_budget=mac_budget,
+        return verify_conv_project(root, mac_budget=mac_budget, target=target,
                                    latency_budget_ms=latency_budget_ms)
     config = _config(root)
     report = VerifyReport(root)

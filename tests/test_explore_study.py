@@ -91,8 +91,17 @@ def test_export_best_from_study_then_verify(two_worker_study, tmp_path, capsys):
     assert config["design"]["trees_in_parallel"] == best["params"]["hls.trees_in_parallel"]
     assert config["estimate"]["latency_ms"] == pytest.approx(best["metrics"]["latency_ms"],
                                                              rel=1e-12)
+    assert config["budgets"] == {"latency_ms": 1.0}        # the study's, for verify
     assert main(["verify", str(proj)]) == 0
-    assert "result: all checks passed" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert "result: all checks passed" in text and "budget 1 ms" in text
+    # a tighter budget than the trial's latency fails, given or recorded
+    tight = best["metrics"]["latency_ms"] / 2
+    assert main(["verify", str(proj), "--latency-budget-ms", str(tight)]) == 1
+    config["budgets"]["latency_ms"] = tight
+    (proj / "hwcodesign.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
+    assert main(["verify", str(proj)]) == 1
+    capsys.readouterr()
     # a trial that is not complete, or not there, is refused with its number
     assert main(["export", "--from-study", str(out), "--trial", "999",
                  "--out", str(tmp_path / "p2")]) == 2

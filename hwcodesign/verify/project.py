@@ -31,10 +31,12 @@ MAC_KEYS = ("transform_macs", "feature_macs", "output_macs", "decode_macs")
 
 def export_verified(fixed: FixedERT, out_dir: str | os.PathLike, *, target, design: HLSDesign,
                     name: str = "ert_predictor", ap_types: bool = False,
-                    tb_faces: list | None = None) -> tuple[Path, object]:
+                    tb_faces: list | None = None, budgets: dict | None = None
+                    ) -> tuple[Path, object]:
     """Estimate, then export ``fixed`` with the emulator's golden outputs and counters recorded
     in the project; return (project path, estimate).  ``design.leaf_storage='auto'`` becomes
-    the storage the estimator chose for ``target``."""
+    the storage the estimator chose for ``target``.  ``budgets`` (``latency_ms``, ``macs``)
+    are recorded for :func:`verify_project` to check when it is given none."""
     dims, widths = ModelDims.of(fixed), Widths.of(fixed.spec)
     est = estimate(dims, widths, design, target)
     from ..emit.hls_ert import default_tb_faces
@@ -49,7 +51,8 @@ def export_verified(fixed: FixedERT, out_dir: str | os.PathLike, *, target, desi
         extra_config={"target": {"name": target.name},
                       "design_estimated": design.to_dict(),
                       "emulator_counts_per_face": counters.per_face(),
-                      "estimate": est.to_dict()})
+                      "estimate": est.to_dict(),
+                      **({"budgets": dict(budgets)} if budgets else {})})
     return path, est
 
 
@@ -99,7 +102,8 @@ def verify_project(project_dir: str | os.PathLike, *, target: str | None = None,
                    latency_budget_ms: float | None = None, mac_budget: int | None = None
                    ) -> VerifyReport:
     """Run every check on an exported project (see the module notes); a convolution project
-    (``kind: conv_hls``) is checked by :func:`hwcodesign.verify.conv_project.verify_conv_project`."""
+    (``kind: conv_hls``) is checked by :func:`hwcodesign.verify.conv_project.verify_conv_project`.
+    Budgets not given are those the export recorded (``budgets`` in hwcodesign.yaml), if any."""
     root = Path(project_dir)
     from .conv_project import is_conv_project, verify_conv_project
 
@@ -120,7 +124,12 @@ def verify_project(project_dir: str | os.PathLike, *, target: str | None = None,
                                          "trees_in_parallel": design_cfg["trees_in_parallel"],
                                          "leaf_storage": design_cfg["leaf_storage"],
                                          "clock_mhz": clock})
-    except (KeyError, TypeError) as exc:
+        recorded = config.get("budgets") or {}
+        if latency_budget_ms is None and recorded.get("latency_ms") is not None:
+            latency_budget_ms = float(recorded["latency_ms"])
+        if mac_budget is None and recorded.get("macs") is not None:
+            mac_budget = int(recorded["macs"])
+    except (KeyError, TypeError, ValueError) as exc:
         raise VerifyError(f"{root}/hwcodesign.yaml: missing or malformed entry {exc}") from None
 
     include = find_ap_types() if design_cfg.get("ap_types") else None

@@ -430,6 +430,16 @@ def _merge(base: dict, extra: dict, where: str = "") -> dict:
     return out
 
 
+def _data_block(head: str, lines: list[str], arrays: list[tuple]) -> str:
+    """A cascade's section of the data header: its constants, then its arrays with comments."""
+    text = head + "\n".join(lines) + "\n"
+    for ctype, decl, values, doc in arrays:
+        if doc:
+            text += f"// {doc}\n"
+        text += f"static const {ctype} {decl} = {_c_init(np.asarray(values))};\n"
+    return text
+
+
 def _pool_and_split_arrays(i: int, cas, split_idx, thresh_q) -> list[tuple]:
     """(C type, declaration, values, comment) of cascade i's feature pool and (padded) splits."""
     splits = f"(1 << C{i}_DEPTH) - 1"
@@ -476,12 +486,7 @@ def _cascade_data(i: int, cas, spec, ddr: bool, offset: int, factor: int) -> str
         arrays.append(("leaf_exp_t", f"C{i}_LEAF_EXP[C{i}_TREES][1 << C{i}_DEPTH]", leaf_exp,
                        "per tree and leaf: its left shift to Q leaf_frac (per-leaf scales; on "
                        "chip also when the leaves are in DDR)"))
-    text = head + "\n".join(lines) + "\n"
-    for ctype, decl, values, doc in arrays:
-        if doc:
-            text += f"// {doc}\n"
-        text += f"static const {ctype} {decl} = {_c_init(np.asarray(values))};\n"
-    return text
+    return _data_block(head, lines, arrays)
 
 
 def _cascade_call(i: int, cas, storage: str, factor: int) -> str:
@@ -610,12 +615,7 @@ def _codebook_cascade_data(i: int, cas, factor: int) -> str:
             ("atom_t", f"C{i}_DICTIONARY[2 * N_LANDMARKS][C{i}_ATOMS]", code.atoms_q,
              "the dictionary: one atom per column"),
         ]
-    text = head + "\n".join(lines) + "\n"
-    for ctype, decl, values, doc in arrays:
-        if doc:
-            text += f"// {doc}\n"
-        text += f"static const {ctype} {decl} = {_c_init(np.asarray(values))};\n"
-    return text
+    return _data_block(head, lines, arrays)
 
 
 def _codebook_cascade_call(i: int, cas, storage: str, factor: int) -> str:

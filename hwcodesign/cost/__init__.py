@@ -9,7 +9,8 @@ from .estimate import (Estimate, HLSDesign, ModelDims, Widths, bram18_for, choos
 from .gpu_roofline import RooflineReport, graph_macs, roofline_onnx
 from .targets import FPGATarget, GPUTarget, Target, list_targets, load_target
 
-__all__ = ["ConvDims", "ConvEstimate", "Estimate", "estimate_conv", "FPGATarget", "GPUTarget", "HLSDesign", "ModelDims", "RooflineReport",
-           "Target", "Widths", "bram18_for", "graph_macs", "roofline_onnx", "choose_leaf_storage", "dsp_for", "estimate", "index_bits",
-           "index_bytes", "list_targets", "load_target", "operation_counts", "roofline",
+__all__ = ["ConvDims", "ConvEstimate", "Estimate", "FPGATarget", "GPUTarget", "HLSDesign",
+           "ModelDims", "RooflineReport", "Target", "Widths", "bram18_for", "choose_leaf_storage",
+           "dsp_for", "estimate", "estimate_conv", "graph_macs", "index_bits", "index_bytes",
+           "list_targets", "load_target", "operation_counts", "roofline", "roofline_onnx",
            "uram_for"]

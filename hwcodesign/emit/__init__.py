@@ -15,5 +15,5 @@ from .hls_conv import export_conv_hls
 from .identifiers import c_comment, c_identifier, c_string_literal
 
 __all__ = ["KERNEL_NAMES", "LEAF_STORAGES", "MARKER", "c_comment", "c_identifier",
-           "c_string_literal", "default_tb_faces", "export_conv_hls", "export_hls", "kernel_identifier",
-           "read_landmarks"]
+           "c_string_literal", "default_tb_faces", "export_conv_hls", "export_hls",
+           "kernel_identifier", "read_landmarks"]

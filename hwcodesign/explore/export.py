@@ -74,8 +74,8 @@ def export_trial(study_dir, which: str, out_dir, *, allow_outside: bool = False
     model = _ert_model(study_dir, record, space, evaluator)
     _, fixed, _ = build_fixed(model, record["params"], evaluator.faces.train)
     target = load_target(space.target)
-    budgets = {b.metric: b.bound for b in space.budgets
-               if b.metric in ("latency_ms", "macs") and b.op in ("<=", "<") and b.bound is not None}
+    budgets = {b.metric: b.bound for b in space.budgets if b.metric in ("latency_ms", "macs")
+               and b.op in ("<=", "<") and b.bound is not None}
     path, est = export_verified(fixed, out_dir, target=target,
                                 design=hls_design(record["params"]),
                                 name=f"{space.name}_trial{record['number']}", budgets=budgets)

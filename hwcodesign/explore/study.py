@@ -127,8 +127,8 @@ def make_sampler(space: SearchSpace, worker: int = 0):
 
 
 def open_study(space: SearchSpace | None, storage_url: str, study_name: str | None, *,
-               resume: bool = False, heartbeat: int = DEFAULT_HEARTBEAT_S, trials: int | None = None,
-               worker: int = 0):
+               resume: bool = False, heartbeat: int = DEFAULT_HEARTBEAT_S,
+               trials: int | None = None, worker: int = 0):
     """(study, space): create the study or join the existing one of that name.
 
     An existing study keeps its search space; a different ``space`` is a ConfigError.

@@ -29,7 +29,7 @@ from ..emit.hls_conv import (KIND, default_tb_inputs, export_conv_hls, read_tens
 from ..errors import ExportError, VerifyError
 from ..quantize.fixed_conv import ConvQuantSpec, FixedConv
 from .conv_emulator import ConvCounters, dense_fixed, emulate_conv, emulate_dense
-from .csim import BASE_FLAGS, BUILD_DIR, _compile, execute_testbench
+from .csim import BASE_FLAGS, BUILD_DIR, _compile, execute_testbench, read_project
 
 _MACS_LINE = re.compile(r"^MACS_PER_INPUT (\d+)\s*$", re.M)
 
@@ -108,22 +108,10 @@ def is_conv_project(project_dir) -> bool:
 
 def load_config(project_dir) -> tuple[Path, dict]:
     """(root, hwcodesign.yaml) of a conv project; VerifyError unless it is one."""
-    import yaml
-
-    root = Path(project_dir)
-    path = root / "hwcodesign.yaml"
-    try:
-        config = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError:
-        raise VerifyError(f"{root}: not an exported project (no readable hwcodesign.yaml)") \
-            from None
-    except yaml.YAMLError as exc:
-        raise VerifyError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
-    if not isinstance(config, dict) or config.get("kind") != KIND \
-            or not isinstance(config.get("identifier"), str) \
-            or not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", config["identifier"]):
-        raise VerifyError(f"{path}: not a convolution HLS project written by hwcodesign export "
-                          f"(kind: {KIND})")
+    root, config = read_project(project_dir, KIND, "a convolution HLS project")
+    if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", config["identifier"]):
+        raise VerifyError(f"{root / 'hwcodesign.yaml'}: not a convolution HLS project written "
+                          f"by hwcodesign export (kind: {KIND})")
     return root, config
 
 

@@ -69,22 +69,28 @@ def find_ap_types() -> Path | None:
     return None
 
 
-def _project(project_dir) -> tuple[Path, dict]:
+def read_project(project_dir, kind: str, what: str) -> tuple[Path, dict]:
+    """(root, parsed hwcodesign.yaml) of an exported project of ``kind`` (``ert_hls``,
+    ``conv_hls``) with a string ``identifier``; VerifyError naming the file otherwise."""
     import yaml
 
     root = Path(project_dir)
-    cfg_path = root / "hwcodesign.yaml"
+    path = root / "hwcodesign.yaml"
     try:
-        config = yaml.safe_load(cfg_path.read_text(encoding="utf-8"))
+        config = yaml.safe_load(path.read_text(encoding="utf-8"))
     except OSError:
         raise VerifyError(f"{root} is not an exported HLS project (no readable "
                           "hwcodesign.yaml)") from None
     except yaml.YAMLError as exc:
-        raise VerifyError(f"{cfg_path}: not valid YAML ({str(exc).splitlines()[0]})") from None
-    if not isinstance(config, dict) or config.get("kind") != "ert_hls" \
+        raise VerifyError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    if not isinstance(config, dict) or config.get("kind") != kind \
             or not isinstance(config.get("identifier"), str):
-        raise VerifyError(f"{cfg_path}: not an ERT HLS export (kind: ert_hls)")
+        raise VerifyError(f"{path}: not {what} written by hwcodesign export (kind: {kind})")
     return root, config
+
+
+def _project(project_dir) -> tuple[Path, dict]:
+    return read_project(project_dir, "ert_hls", "an ERT HLS project")
 
 
 def _include_flags(config: dict, ap_types_include) -> list[str]:

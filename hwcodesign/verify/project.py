@@ -23,7 +23,7 @@ from ..cost.estimate import HLSDesign, ModelDims, Widths, estimate
 from ..emit.hls_ert import export_hls
 from ..errors import ConfigError, VerifyError
 from ..quantize import FixedERT, QuantSpec
-from .csim import find_ap_types, run_testbench
+from .csim import find_ap_types, read_project, run_testbench
 from .emulator import Counters, emulate
 
 MAC_KEYS = ("transform_macs", "feature_macs", "output_macs", "decode_macs")
@@ -82,22 +82,6 @@ class VerifyReport:
         return "\n".join(lines)
 
 
-def _config(root: Path) -> dict:
-    import yaml
-
-    path = root / "hwcodesign.yaml"
-    try:
-        config = yaml.safe_load(path.read_text())
-    except OSError:
-        raise VerifyError(f"{root}: not an exported project (no readable hwcodesign.yaml)") \
-            from None
-    except yaml.YAMLError as exc:
-        raise VerifyError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
-    if not isinstance(config, dict) or config.get("kind") != "ert_hls":
-        raise VerifyError(f"{path}: not an ERT HLS project written by hwcodesign export")
-    return config
-
-
 def verify_project(project_dir: str | os.PathLike, *, target: str | None = None,
                    latency_budget_ms: float | None = None, mac_budget: int | None = None
                    ) -> VerifyReport:
@@ -110,7 +94,7 @@ def verify_project(project_dir: str | os.PathLike, *, target: str | None = None,
     if is_conv_project(root):
         return verify_conv_project(root, mac_budget=mac_budget, target=target,
                                    latency_budget_ms=latency_budget_ms)
-    config = _config(root)
+    _, config = read_project(root, "ert_hls", "an ERT HLS project")
     report = VerifyReport(root)
     try:
         model, design_cfg = config["model"], config["design"]

@@ -30,8 +30,8 @@ import yaml
 from .. import __version__
 from ..errors import ConfigError, ExportError
 from ..quantize.fixed_conv import FixedConv
-from .hls_ert import (_PART, MARKER, _c_init, _check_target, _Dumper, _int_type,
-                      _merge, _publish, _yaml_safe, render, template)
+from .hls_ert import (MARKER, _c_init, _check_target, _Dumper, _int_type, _merge, _publish,
+                      _yaml_safe, check_project_args, render, template)
 from .identifiers import c_comment, c_identifier, c_string_literal
 
 TENSORS_MAGIC = b"HWCTENS1"
@@ -532,14 +532,7 @@ def _check_args(fixed, name, structure, input_size, part, clock_mhz, extra_confi
     ho, wo = fixed.output_size(h, w)
     if ho < 1 or wo < 1:
         raise ConfigError(f"input {h}x{w} is smaller than the layer's dilated kernel")
-    if not isinstance(part, str) or not _PART.match(part):
-        raise ConfigError(f"part must be an FPGA part name of letters, digits, '_', '.', '-' "
-                          f"(e.g. xczu9eg-ffvb1156-2-e), got {part!r}")
-    if (isinstance(clock_mhz, bool) or not isinstance(clock_mhz, (int, float, np.number))
-            or not math.isfinite(float(clock_mhz)) or not 0 < float(clock_mhz) <= 2000):
-        raise ConfigError(f"clock_mhz must be a frequency in (0, 2000] MHz, got {clock_mhz!r}")
-    if extra_config is not None and not isinstance(extra_config, dict):
-        raise ConfigError(f"extra_config must be a mapping, got {type(extra_config).__name__}")
+    check_project_args(part, clock_mhz, extra_config)
     if fixed.in_channels * h * w > _MAX_INT or fixed.out_channels * ho * wo > _MAX_INT:
         raise ConfigError("the layer's input or output is too large for one kernel call")
     return h, w

@@ -347,6 +347,19 @@ def _typedefs(types: dict, ap_types: bool, method: str | None = None) -> str:
 # the export
 
 
+def check_project_args(part, clock_mhz, extra_config) -> None:
+    """ConfigError unless ``part`` is a plain FPGA part name, ``clock_mhz`` a frequency in
+    (0, 2000] and ``extra_config`` a mapping or None (the arguments every HLS export takes)."""
+    if not isinstance(part, str) or not _PART.match(part):
+        raise ConfigError(f"part must be an FPGA part name of letters, digits, '_', '.', '-' "
+                          f"(e.g. xczu9eg-ffvb1156-2-e), got {part!r}")
+    if (isinstance(clock_mhz, bool) or not isinstance(clock_mhz, (int, float, np.number))
+            or not math.isfinite(float(clock_mhz)) or not 0 < float(clock_mhz) <= 2000):
+        raise ConfigError(f"clock_mhz must be a frequency in (0, 2000] MHz, got {clock_mhz!r}")
+    if extra_config is not None and not isinstance(extra_config, dict):
+        raise ConfigError(f"extra_config must be a mapping, got {type(extra_config).__name__}")
+
+
 def _check_args(fixed, name, trees_in_parallel, leaf_storage, ap_types, part, clock_mhz,
                 extra_config):
     if not isinstance(fixed, FixedERT):
@@ -367,14 +380,7 @@ def _check_args(fixed, name, trees_in_parallel, leaf_storage, ap_types, part, cl
                           f"{leaf_storage!r}")
     if not isinstance(ap_types, (bool, np.bool_)):
         raise ConfigError(f"ap_types must be True or False, got {ap_types!r}")
-    if not isinstance(part, str) or not _PART.match(part):
-        raise ConfigError(f"part must be an FPGA part name of letters, digits, '_', '.', '-' "
-                          f"(e.g. xczu9eg-ffvb1156-2-e), got {part!r}")
-    if (isinstance(clock_mhz, bool) or not isinstance(clock_mhz, (int, float, np.number))
-            or not math.isfinite(float(clock_mhz)) or not 0 < float(clock_mhz) <= 2000):
-        raise ConfigError(f"clock_mhz must be a frequency in (0, 2000] MHz, got {clock_mhz!r}")
-    if extra_config is not None and not isinstance(extra_config, dict):
-        raise ConfigError(f"extra_config must be a mapping, got {type(extra_config).__name__}")
+    check_project_args(part, clock_mhz, extra_config)
     if leaf_storage == "ddr" and codebook_method(fixed):
         raise ExportError("leaf codebooks are kept on chip: export them with leaf_storage "
                           "'bram' or 'uram', not 'ddr'")

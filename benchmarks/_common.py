@@ -12,6 +12,29 @@ SHARED = Path(os.environ.get("HWCODESIGN_SHARED_DATA", ROOT.parent / "shared" / 
 FACES = SHARED / "dlib_faces"
 
 
+XMLS = ("training_with_face_landmarks.xml", "testing_with_face_landmarks.xml")
+
+
+def shared_images(xmls=XMLS):
+    """The shared faces as ([(grey image, boxes (B, 4) int64) per image], landmarks (F, N, 2)
+    in the same face order)."""
+    import numpy as np
+
+    from hwcodesign.data import group_by_image, load_gray, load_imglab
+
+    items, truth = [], []
+    for xml in xmls:
+        for path, group in group_by_image(load_imglab(FACES / xml)):
+            items.append((load_gray(path), np.array([s.box for s in group], np.int64)))
+            truth += [s.landmarks for s in group]
+    return items, np.stack(truth)
+
+
+def shared_faces(xmls=XMLS):
+    """The shared faces one by one: [(grey image, box)]."""
+    return [(image, box) for image, boxes in shared_images(xmls)[0] for box in boxes]
+
+
 def require_dlib():
     try:
         import dlib

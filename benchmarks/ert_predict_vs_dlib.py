@@ -8,9 +8,8 @@ batch; dlib predicts them one call per face (its API), we predict the batch in o
 
 import argparse
 
-from _common import FACES, best_of, require_dlib
+from _common import best_of, require_dlib, shared_faces
 
-from hwcodesign.data import group_by_image, load_gray, load_imglab
 from hwcodesign.ert import ShapePredictor, load_dat
 from hwcodesign.resources import resolve_model
 
@@ -25,11 +24,7 @@ def main() -> None:
     path = resolve_model(args.model)
     sp = dlib.shape_predictor(str(path))
     model = load_dat(path)
-    faces = []
-    for xml in ("training_with_face_landmarks.xml", "testing_with_face_landmarks.xml"):
-        for image_path, samples in group_by_image(load_imglab(FACES / xml)):
-            gray = load_gray(image_path)
-            faces += [(gray, s.box) for s in samples]
+    faces = shared_faces()
     print(f"model {args.model}: {model.n_cascades} cascades x "
           f"{model.cascades[0].n_trees} trees, depth {model.cascades[0].depth}")
     print(f"{'batch':>5} {'backend':>7} {'dlib ms/face':>13} {'ours ms/face':>13} {'ratio':>6}")

@@ -18,9 +18,8 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _common import FACES, best_of, require_dlib
+from _common import best_of, require_dlib, shared_images
 
-from hwcodesign.data import group_by_image, load_gray, load_imglab
 from hwcodesign.emit import export_hls
 from hwcodesign.ert import load_dat
 from hwcodesign.ert.model import random_model
@@ -30,14 +29,6 @@ from hwcodesign.verify.csim import KernelLibrary
 from hwcodesign.verify.emulator import emulate
 
 KERNEL_GOAL, EMU_GOALS = 0.25, {"dlib-68": 300.0, "random 68x10x100x4x400": 5000.0}
-
-
-def shared_faces():
-    items = []
-    for xml in ("training_with_face_landmarks.xml", "testing_with_face_landmarks.xml"):
-        for path, samples in group_by_image(load_imglab(FACES / xml)):
-            items.append((load_gray(path), np.array([s.box for s in samples], np.int64)))
-    return items
 
 
 def emulator_rate(fixed, items, batch: int, repeats: int) -> float:
@@ -61,7 +52,7 @@ def main() -> None:
     dlib = require_dlib()
 
     path = resolve_model(args.model)
-    items = shared_faces()
+    items, _ = shared_images()
     n_faces = sum(len(b) for _, b in items)
     sp = dlib.shape_predictor(str(path))
     rects = [(im, [dlib.rectangle(*map(int, b)) for b in boxes]) for im, boxes in items]

@@ -29,13 +29,10 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import FACES  # noqa: E402
+from _common import FACES, shared_images  # noqa: E402
 
 from hwcodesign.cost.estimate import HLSDesign, ModelDims, Widths, estimate  # noqa: E402
-from hwcodesign.data import group_by_image, load_gray, load_imglab  # noqa: E402
 from hwcodesign.ert import ShapePredictor, load_dat  # noqa: E402
 from hwcodesign.ert.metrics import nme  # noqa: E402
 from hwcodesign.quantize import QuantSpec, quantize_ert  # noqa: E402
@@ -61,14 +58,6 @@ MORE = [dict(method="vq", codewords=1024), dict(method="vq", codewords=1024, **F
 QUICK = [CONFIGS[0], CONFIGS[1], CONFIGS[2], CONFIGS[3], CONFIGS[4]]
 
 
-def faces(xml: str):
-    items, truth = [], []
-    for path, group in group_by_image(load_imglab(FACES / xml)):
-        items.append((load_gray(path), [s.box for s in group]))
-        truth += [s.landmarks for s in group]
-    return items, np.stack(truth)
-
-
 def label(config) -> str:
     if config is None:
         return "none"
@@ -87,7 +76,7 @@ def main() -> None:
     args = parser.parse_args()
 
     model = load_dat(resolve_model("dlib-68"))
-    items, truth = faces("testing_with_face_landmarks.xml")
+    items, truth = shared_images(("testing_with_face_landmarks.xml",))
     train_xml = FACES / "training_with_face_landmarks.xml"
     qspec = QuantSpec()
     design = HLSDesign()   # leaf_storage auto: BRAM or URAM if the memories fit, else DDR

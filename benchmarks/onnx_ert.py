@@ -16,9 +16,8 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from _common import FACES, best_of, require_dlib
+from _common import best_of, require_dlib, shared_faces
 
-from hwcodesign.data import group_by_image, load_gray, load_imglab
 from hwcodesign.emit.onnx_ert import export_ert_onnx
 from hwcodesign.ert import ShapePredictor, load_dat
 from hwcodesign.quantize import quantize_ert
@@ -49,11 +48,7 @@ def main() -> None:
     sp = dlib.shape_predictor(str(path))
     model = load_dat(path)
     fixed = quantize_ert(model)
-    faces = []
-    for xml in ("training_with_face_landmarks.xml", "testing_with_face_landmarks.xml"):
-        for image_path, samples in group_by_image(load_imglab(FACES / xml)):
-            gray = load_gray(image_path)
-            faces += [(gray, s.box) for s in samples]
+    faces = shared_faces()
     options = ort.SessionOptions()
     options.intra_op_num_threads = args.threads
     with tempfile.TemporaryDirectory() as tmp:

@@ -9,9 +9,8 @@ NME is normalised by the outer-eye-corner distance; the ground truth is the XML'
 import time
 
 import numpy as np
-from _common import FACES
+from _common import shared_images
 
-from hwcodesign.data import group_by_image, load_gray, load_imglab
 from hwcodesign.ert import ShapePredictor, load_dat
 from hwcodesign.ert.metrics import nme
 from hwcodesign.quantize import QuantSpec, quantize_ert
@@ -32,12 +31,7 @@ CONFIGS = [
 
 def main() -> None:
     model = load_dat(resolve_model("dlib-68"))
-    items, truth = [], []
-    for xml in ("training_with_face_landmarks.xml", "testing_with_face_landmarks.xml"):
-        for path, group in group_by_image(load_imglab(FACES / xml)):
-            items.append((load_gray(path), [s.box for s in group]))
-            truth += [s.landmarks for s in group]
-    truth = np.stack(truth)
+    items, truth = shared_images()
     float_pred = ShapePredictor(model).predict_many(items)
     base = nme(float_pred, truth).mean()
     print(f"float NME {base:.5f} on {len(truth)} faces")

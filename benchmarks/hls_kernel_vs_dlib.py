@@ -10,9 +10,12 @@ Goals: kernel <= 0.25 x dlib per face; emulator >= 300 faces/s on the 68-point m
 >= 5000 faces/s on random_model(68 landmarks, 10 cascades, 100 trees, depth 4, pool 400).
 
     python benchmarks/hls_kernel_vs_dlib.py [--repeats 20] [--trees-in-parallel 1 8] [--native]
+
+--native adds -O2 -march=native and -O3 -march=native builds (with 512-bit vectors on x86-64).
 """
 
 import argparse
+import platform
 import tempfile
 import time
 from pathlib import Path
@@ -29,6 +32,10 @@ from hwcodesign.verify.csim import KernelLibrary
 from hwcodesign.verify.emulator import emulate
 
 KERNEL_GOAL, EMU_GOALS = 0.25, {"dlib-68": 300.0, "random 68x10x100x4x400": 5000.0}
+# --native's fastest build: on x86-64, 512-bit vectors for the 136-wide leaf-row adds (GCC
+# otherwise prefers 256-bit ones even where AVX-512 is there)
+NATIVE_O3 = ("-O3", "-march=native") + (
+    ("-mprefer-vector-width=512",) if platform.machine().lower() in ("x86_64", "amd64") else ())
 
 
 def emulator_rate(fixed, items, batch: int, repeats: int) -> float:
@@ -69,7 +76,7 @@ def main() -> None:
     t_dlib = time_dlib()
     print(f"dlib.shape_predictor: {t_dlib * 1e6:9.1f} us/face")
     print(f"{'kernel build':44s} {'us/face':>9s} {'x dlib':>7s}  bit-exact")
-    flag_sets = [("-O2",)] + ([("-O2", "-march=native")] if args.native else [])
+    flag_sets = [("-O2",)] + ([("-O2", "-march=native"), NATIVE_O3] if args.native else [])
     storages = ["ddr"] + (["bram"] if args.bram else [])
     results = []
     with tempfile.TemporaryDirectory(prefix="hwc_bench_") as tmp:

@@ -205,6 +205,28 @@ def test_design_variants_compile_with_werror(tmp_path, small_fixed, storage, fac
     assert trees == [hls_ert.padded_trees(6, factor)] * 3
 
 
+
+@pytest.mark.parametrize("factor", [1, 4])
+def test_ddr_leaf_table_is_leaf_major(tmp_path, small_fixed, factor):
+    """leaves.bin holds, per cascade, leaf 0 of every (padded) tree, then leaf 1, ...: the row of
+    tree t's leaf l starts at C<c>_LEAF_OFFSET + (l * TREES + t) * 2N, as the README says."""
+    path = export_hls(small_fixed, tmp_path / "p", leaf_storage="ddr", trees_in_parallel=factor)
+    table = hls_ert.read_leaves(path / "tb_data" / "leaves.bin")
+    data = (path / "firmware" / "ert_predictor_data.h").read_text()
+    offsets = [int(v) for v in re.findall(r"C\d+_LEAF_OFFSET = (\d+);", data)]
+    dims = 2 * small_fixed.n_landmarks
+    assert len(offsets) == len(small_fixed.cascades)
+    for c, cas in enumerate(small_fixed.cascades):
+        trees = hls_ert.padded_trees(cas.n_trees, factor)
+        for t in range(trees):
+            for leaf in range(cas.leaves_q.shape[1]):
+                start = offsets[c] + (leaf * trees + t) * dims
+                want = cas.leaves_q[t, leaf] if t < cas.n_trees else np.zeros(dims, np.int64)
+                assert np.array_equal(table[start:start + dims], want), (c, t, leaf)
+    assert len(table) == offsets[-1] + trees * cas.leaves_q.shape[1] * dims
+    readme = (path / "README.md").read_text()
+    assert "`C<c>_LEAF_OFFSET + (l * TREES + t) * 2N`" in readme
+
 def test_project_files_and_config(tmp_path, small_fixed):
     extra = {"estimates": {"latency_cycles": np.int64(1234), "luts": 5.5},
              "design": {"note": "added"}}

@@ -17,7 +17,10 @@ The binary layouts of ``tb_data/`` are written and read by :func:`write_faces`,
 - ``expected.bin`` / ``output.bin``: ``b"HWCLMRK1"``, u32 n_faces, u32 n_values (2N), then
   n_faces x n_values i32 (x0, y0, x1, y1, ... Q out_frac).
 - ``leaves.bin``: ``b"HWCLEAF1"``, u32 bytes per value (1, 2 or 4), u32 count, then count
-  signed values: every cascade's leaves in order, tree-major, leaf, coordinate.
+  signed values: every cascade's leaves in order, leaf-major (leaf l of every tree, then leaf
+  l + 1), tree, coordinate.  Leaf-major puts the rows that one cascade reads in fewer memory
+  pages than tree-major (each tree's leaf rows side by side) would: on dlib's 68-point model
+  and the shared faces, a cascade's 500 rows touch 342 4-KiB pages on average instead of 449.
 """
 
 from __future__ import annotations
@@ -155,8 +158,9 @@ def _padded(cas, factor: int):
 
 def leaf_table(fixed: FixedERT, trees_in_parallel: int = 1) -> np.ndarray:
     """Every cascade's leaves (padded to ``trees_in_parallel``) as one flat int64 array:
-    cascade, tree, leaf, coordinate."""
-    return np.concatenate([_padded(c, trees_in_parallel)[2].reshape(-1)
+    cascade, leaf, tree, coordinate (leaf-major; the kernel reads the row of tree t's leaf l of
+    a cascade at ``C<c>_LEAF_OFFSET + (l * TREES + t) * 2N``)."""
+    return np.concatenate([_padded(c, trees_in_parallel)[2].transpose(1, 0, 2).reshape(-1)
                            for c in fixed.cascades]).astype(np.int64)
 
 
@@ -863,11 +867,11 @@ def _kernel(e: _Export) -> str:
                             "return")]
     if e.ddr:
         leaf = {"leaf_tparam": ", int64_t LEAF_OFFSET", "leaf_param": "const leaf_t *leaves",
-                "leaf_read": ("leaves[LEAF_OFFSET + (static_cast<int64_t>(t) * LEAVES + "
-                              "leaf_of[t]) *\n                                       "
+                "leaf_read": ("leaves[LEAF_OFFSET + (static_cast<int64_t>(leaf_of[t]) * TREES "
+                              "+ t) *\n                                       "
                               "(2 * N_LANDMARKS) + j]"),
-                "leaf_row": ("leaves[LEAF_OFFSET + (static_cast<int64_t>(t) * LEAVES + "
-                             "leaf_of[t]) * (2 * N_LANDMARKS)]")}
+                "leaf_row": ("leaves[LEAF_OFFSET + (static_cast<int64_t>(leaf_of[t]) * TREES + "
+                             "t) * (2 * N_LANDMARKS)]")}
     else:
         leaf = {"leaf_tparam": "",
                 "leaf_param": "const leaf_t leaves[TREES][1 << DEPTH][2 * N_LANDMARKS]",
@@ -959,9 +963,11 @@ def _readme(e: _Export) -> str:
         "tb_images": len(e.faces), "tb_faces": int(e.expected.shape[0]),
         "leaves_layout": ("- `leaves.bin`: `\"HWCLEAF1\"`, u32 bytes per value (1, 2 or 4), u32 "
                           "count, then count signed values: the leaves of cascade 0, 1, ...,\n"
-                          "  each tree after tree (padded with zero-leaf trees to a multiple of "
-                          "trees_in_parallel),\n  leaf after leaf, 2N coordinates (x0, y0, ...); "
-                          "the `C<c>_LEAF_OFFSET` constants index it"
+                          "  leaf-major: leaf 0 of every tree (padded with zero-leaf trees to a "
+                          "multiple of trees_in_parallel),\n  then leaf 1, ..., each 2N "
+                          "coordinates (x0, y0, ...); tree t's leaf l of cascade c starts at\n"
+                          "  `C<c>_LEAF_OFFSET + (l * TREES + t) * 2N`, so that the rows one cascade "
+                          "reads lie in fewer memory pages"
                           + (" (with per-leaf scales these are the mantissas; their shifts "
                              "`C<c>_LEAF_EXP` are on chip, in the data header)"
                              if _has_exps(e.fixed) else "") + ".\n" if e.ddr else ""),

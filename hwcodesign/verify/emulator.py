@@ -67,6 +67,7 @@ def emulate(fixed: FixedERT, images, boxes=None, counters: Counters | None = Non
     n = fixed.n_landmarks
     pixels, zero = batch.pixels, batch.outside
     base, width, height = batch.base, batch.width.astype(np.int64), batch.height.astype(np.int64)
+    width_u, height_u = width.astype(np.uint64), height.astype(np.uint64)
     box = batch.boxes
     faces = len(box)
     left, top = box[:, 0:1], box[:, 1:2]
@@ -102,7 +103,8 @@ def emulate(fixed: FixedERT, images, boxes=None, counters: Counters | None = Non
             q = np.zeros((faces, 1), np.int64)
         # 2. feature pixels
         dx, dy = cas.deltas_q[:, 0], cas.deltas_q[:, 1]
-        ax, ay = cur[:, cas.anchor_idx, 0], cur[:, cas.anchor_idx, 1]
+        flat_shape = cur.reshape(faces, 2 * n)
+        ax, ay = flat_shape[:, 2 * cas.anchor_idx], flat_shape[:, 2 * cas.anchor_idx + 1]
         ux = p * dx
         ux -= q * dy
         ux >>= k
@@ -119,7 +121,8 @@ def emulate(fixed: FixedERT, images, boxes=None, counters: Counters | None = Non
         py >>= s
         pool = cas.feature_pool_size
         count["feature_macs"] += faces * pool * 6
-        inside = (px >= 0) & (py >= 0) & (px < width) & (py < height)
+        # 0 <= px < width as one unsigned compare (a negative px is >= 2^63 as uint64)
+        inside = (px.view(np.uint64) < width_u) & (py.view(np.uint64) < height_u)
         feat = pixels[np.where(inside, base + py * width + px, zero)].astype(np.int16)
         count["image_reads"] += feat.size
         count["bytes_image"] += feat.size
@@ -129,11 +132,11 @@ def emulate(fixed: FixedERT, images, boxes=None, counters: Counters | None = Non
         node = np.zeros((faces, t), dtype=np.intp)
         tree_base = np.arange(t) * n_split
         split_bytes = 2 * index_bytes(pool) + (spec.threshold_bits + 7) // 8
-        i1, i2 = cas.split_idx[:, :, 0].reshape(-1), cas.split_idx[:, :, 1].reshape(-1)
-        th = cas.thresh_q.reshape(-1).astype(np.int16)
+        i1, i2, th = _split_tables(cas)
+        flat_feat, feat_row = feat.reshape(-1), rows * pool
         for _ in range(cas.depth):
             at = tree_base + node
-            go_left = feat[rows, i1[at]] - feat[rows, i2[at]] > th[at]
+            go_left = flat_feat[feat_row + i1[at]] - flat_feat[feat_row + i2[at]] > th[at]
             node = 2 * node + 2 - go_left
             count["comparisons"] += go_left.size
             count["bytes_splits"] += go_left.size * split_bytes
@@ -149,10 +152,10 @@ def emulate(fixed: FixedERT, images, boxes=None, counters: Counters | None = Non
                 index_bytes(code.size) + (spec.code_bits + 7) // 8)
             count["bytes_codebook"] += faces * 2 * n * code.size * ((spec.atom_bits + 7) // 8)
         else:
-            leaves = cas.leaf_values.reshape(t * (n_split + 1), 2 * n)
+            leaves = _leaf_matrix(cas)
             chosen = leaf + (np.arange(t) * (n_split + 1))
             flat_cur = _accumulate(flat_cur, leaves, chosen, cas.leaf_shift, acc_bits,
-                                   spec.acc_overflow, cas.leaf_bound)
+                                   spec.acc_overflow)
             count["leaf_adds"] += faces * t * 2 * n
             if code is None:
                 count["bytes_leaves"] += faces * t * 2 * n * leaf_bytes
@@ -172,19 +175,48 @@ def emulate(fixed: FixedERT, images, boxes=None, counters: Counters | None = Non
     return wrap(out, 32).astype(np.int32)
 
 
-def _accumulate(cur, leaves, chosen, shift, bits, overflow, leaf_bound):
+def _cached(cas, key: str, sources: tuple, make):
+    """``make()``, kept on the cascade object under ``key`` while ``sources`` (its arrays) are the
+    same objects: the emulator converts a model's tables once, not on every call."""
+    hit = cas.__dict__.get(key)
+    if hit is None or len(hit[0]) != len(sources) or any(a is not b for a, b in
+                                                          zip(hit[0], sources)):
+        hit = (sources, make())
+        cas.__dict__[key] = hit
+    return hit[1]
+
+
+def _split_tables(cas):
+    """A cascade's split pixel indices (both intp) and integer thresholds (int16), flat over
+    (tree, node)."""
+    return _cached(cas, "_emulator_splits", (cas.split_idx, cas.thresh_q), lambda: (
+        cas.split_idx[:, :, 0].reshape(-1).astype(np.intp),
+        cas.split_idx[:, :, 1].reshape(-1).astype(np.intp),
+        cas.thresh_q.reshape(-1).astype(np.int16)))
+
+
+def _leaf_matrix(cas):
+    """A plain or VQ cascade's leaf values (T·L, 2N) as the float type of the one-hot product
+    of :func:`_accumulate`: float32 where every partial sum of one leaf per tree is an integer
+    below 2^24 (``leaf_bound``), else float64 (below 2^53, which quantizing guarantees), so
+    that the product is exact."""
+    def make():
+        exact32 = int(cas.leaf_bound.max(initial=0)) < (1 << 24)
+        values = cas.leaf_values
+        return values.reshape(-1, values.shape[-1]).astype(np.float32 if exact32 else np.float64)
+    return _cached(cas, "_emulator_leaves", (cas.leaves_q, cas.leaf_exp), make)
+
+
+def _accumulate(cur, leaves, chosen, shift, bits, overflow):
     """cur (B, D) + the exact sum of the chosen leaves (B, T), shifted, with the accumulator's
     overflow rule applied once (step 3 of the spec).
 
-    The sum is one matrix product of the faces' one-hot leaf choices with the leaf table, which
-    is exact: every partial sum is an integer below ``leaf_bound`` < 2^24 (then float32 is used)
-    or < 2^53 (float64)."""
+    The sum is one matrix product of the faces' one-hot leaf choices with the leaf table
+    (:func:`_leaf_matrix`), exact in its float type."""
     faces = chosen.shape[0]
-    exact32 = int(leaf_bound.max(initial=0)) < (1 << 24)
-    dtype = np.float32 if exact32 else np.float64
-    onehot = np.zeros((faces, leaves.shape[0]), dtype=dtype)
+    onehot = np.zeros((faces, leaves.shape[0]), dtype=leaves.dtype)
     onehot.reshape(-1)[(np.arange(faces)[:, None] * leaves.shape[0] + chosen).reshape(-1)] = 1
-    total = (onehot @ leaves.astype(dtype)).astype(np.int64) << np.int64(shift)
+    total = (onehot @ leaves).astype(np.int64) << np.int64(shift)
     return wrap(cur + total, bits) if overflow == "wrap" else sat(cur + total, bits)
 
 

@@ -145,6 +145,34 @@ def test_emulator_equals_the_literal_reference(seed):
     assert ours.tolist() == [reference_emulate(fixed, image, b) for b in boxes]
 
 
+@pytest.mark.parametrize("trees,magnitude,form", [(50, 2**12, "float32"),
+                                                  (50, 2**30, "float32 high/low"),
+                                                  (3, 2**51 // 3, "float64")])
+def test_emulator_leaf_sums_are_exact_in_each_float_form(trees, magnitude, form):
+    """The one-hot leaf-sum product picks float32, float32 high/low halves or float64 from the
+    cascade's leaf bound; each gives the exact integer sums, also at the extremes."""
+    from types import SimpleNamespace
+
+    from hwcodesign.verify import emulator
+
+    rng = np.random.default_rng(trees)
+    leaves = rng.integers(-magnitude, magnitude, size=(trees, 4, 6), endpoint=True)
+    leaves[:, 0], leaves[:, 1] = magnitude, -magnitude
+    cas = SimpleNamespace(leaves_q=leaves, leaf_exp=None, leaf_values=leaves,
+                          leaf_bound=np.abs(leaves).max(axis=1).sum(axis=0))
+    matrix, k = emulator._leaf_matrix(cas)
+    assert form == ("float64" if matrix.dtype == np.float64 else
+                    "float32 high/low" if k is not None else "float32")
+    chosen = rng.integers(0, 4, size=(64, trees))
+    chosen[0], chosen[1] = 0, 1  # the largest and the smallest sum
+    chosen += np.arange(trees) * 4
+    got = emulator._accumulate(np.zeros((64, 6), np.int64), (matrix, k), chosen, 0, 64, "wrap")
+    want = np.array([[sum(int(v) for v in leaves.reshape(-1, 6)[row, d]) for d in range(6)]
+                     for row in chosen], dtype=np.int64)
+    assert np.array_equal(got, want)
+    assert (got[0] == trees * magnitude).all() and (got[1] == -trees * magnitude).all()
+
+
 def test_emulator_batch_over_images_equals_one_at_a_time():
     fixed = quantize_ert(random_model(4, n_landmarks=5, n_trees=20), QuantSpec())
     rng = np.random.default_rng(1)

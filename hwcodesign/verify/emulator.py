@@ -196,14 +196,25 @@ def _split_tables(cas):
 
 
 def _leaf_matrix(cas):
-    """A plain or VQ cascade's leaf values (T·L, 2N) as the float type of the one-hot product
-    of :func:`_accumulate`: float32 where every partial sum of one leaf per tree is an integer
-    below 2^24 (``leaf_bound``), else float64 (below 2^53, which quantizing guarantees), so
-    that the product is exact."""
+    """(matrix, k): a plain or VQ cascade's leaf values v (T·L, 2N) in the float form of the
+    one-hot product of :func:`_accumulate`, which is exact because every partial sum of one
+    leaf per tree is an integer the float type holds:
+
+    - float32 v, k None, where ``leaf_bound`` < 2^24;
+    - float32 [v >> k | v & (2^k - 1)] (T·L, 4N), where T·2^k <= 2^24 bounds the low parts'
+      sums and leaf_bound / 2^k + T < 2^24 the high parts' (float32 products are about twice
+      as fast as float64 ones);
+    - else float64 v, k None (sums below 2^53, which quantizing guarantees)."""
     def make():
-        exact32 = int(cas.leaf_bound.max(initial=0)) < (1 << 24)
-        values = cas.leaf_values
-        return values.reshape(-1, values.shape[-1]).astype(np.float32 if exact32 else np.float64)
+        values = cas.leaf_values.reshape(-1, cas.leaf_values.shape[-1])
+        trees, bound = cas.leaf_values.shape[0], int(cas.leaf_bound.max(initial=0))
+        if bound < 1 << 24:
+            return values.astype(np.float32), None
+        k = ((1 << 24) // max(1, trees)).bit_length() - 1
+        if k >= 1 and (bound >> k) + trees < 1 << 24:
+            return np.concatenate([values >> k, values & ((1 << k) - 1)],
+                                  axis=1).astype(np.float32), k
+        return values.astype(np.float64), None
     return _cached(cas, "_emulator_leaves", (cas.leaves_q, cas.leaf_exp), make)
 
 
@@ -212,11 +223,16 @@ def _accumulate(cur, leaves, chosen, shift, bits, overflow):
     overflow rule applied once (step 3 of the spec).
 
     The sum is one matrix product of the faces' one-hot leaf choices with the leaf table
-    (:func:`_leaf_matrix`), exact in its float type."""
+    ``leaves`` = (matrix, k) of :func:`_leaf_matrix`, exact in its float type."""
+    matrix, k = leaves
     faces = chosen.shape[0]
-    onehot = np.zeros((faces, leaves.shape[0]), dtype=leaves.dtype)
-    onehot.reshape(-1)[(np.arange(faces)[:, None] * leaves.shape[0] + chosen).reshape(-1)] = 1
-    total = (onehot @ leaves).astype(np.int64) << np.int64(shift)
+    onehot = np.zeros((faces, matrix.shape[0]), dtype=matrix.dtype)
+    onehot.reshape(-1)[(np.arange(faces)[:, None] * matrix.shape[0] + chosen).reshape(-1)] = 1
+    total = (onehot @ matrix).astype(np.int64)
+    if k is not None:
+        half = matrix.shape[1] // 2
+        total = (total[:, :half] << np.int64(k)) + total[:, half:]
+    total <<= np.int64(shift)
     return wrap(cur + total, bits) if overflow == "wrap" else sat(cur + total, bits)
 
 

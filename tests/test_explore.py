@@ -141,7 +141,7 @@ def test_pareto_front_and_best_by_hand():
 
 # ----------------------------------------------------------------------------- one trial
 def test_trial_metrics_come_from_the_emulator_and_estimator(dlib_faces):
-    from hwcodesign.cost.estimate import HLSDesign, ModelDims, Widths, estimate
+    from hwcodesign.cost import HLSDesign, ModelDims, Widths, estimate
     from hwcodesign.ert.metrics import nme
     from hwcodesign.explore.objectives import ERTEvaluator
     from hwcodesign.quantize import QuantSpec, quantize_ert
@@ -342,13 +342,15 @@ def test_a_trial_killed_before_its_first_heartbeat_is_failed_and_retried(tmp_pat
     import optuna
 
     from hwcodesign.explore.study import fail_stale, open_storage, trial_counts
+    from hwcodesign.explore.trial import first_heartbeat
 
     storage = open_storage(f"sqlite:///{tmp_path / 's.db'}", heartbeat=1)
     study = optuna.create_study(storage=storage, study_name="s")
     lost = study.ask()           # RUNNING, and no heartbeat: Optuna alone never fails it
     lost.suggest_int("x", 0, 9)
     alive = study.ask()
-    alive.set_user_attr("config", {"x": 1})  # reached the objective: heartbeats cover it
+    first_heartbeat(alive)                   # what the objective does first
+    alive.set_user_attr("worker", "w0")      # reached the objective: heartbeats cover it
     fail_stale(study, grace_s=1e9)
     assert trial_counts(study)["running"] == 2      # younger than the grace period
     fail_stale(study, grace_s=0.0)
@@ -357,3 +359,35 @@ def test_a_trial_killed_before_its_first_heartbeat_is_failed_and_retried(tmp_pat
     (retry,) = [t for t in study.get_trials() if t.state.name == "WAITING"]
     assert retry.system_attrs["failed_trial"] == lost.number
     assert retry.params == {"x": lost.params["x"]}
+
+
+def test_the_objective_beats_before_it_writes_anything(tmp_path, monkeypatch):
+    """Optuna's heartbeat thread beats for the first time while the objective already runs; a
+    worker killed before that beat left a RUNNING trial with a ``worker`` attribute that no
+    check failed (a --resume waited for it for ever).  The objective now beats first."""
+    import sqlite3
+
+    import optuna
+    from optuna.storages import _heartbeat
+
+    from hwcodesign.explore.study import open_storage
+    from hwcodesign.explore.trial import make_objective
+
+    # Optuna's own thread never beats here, as when the worker dies before it gets to run
+    monkeypatch.setattr(_heartbeat.HeartbeatThread, "_record_heartbeat",
+                        staticmethod(lambda *args: None))
+    db = tmp_path / "s.db"
+    study = optuna.create_study(storage=open_storage(f"sqlite:///{db}", heartbeat=1),
+                                study_name="s")
+    seen = {}
+
+    class KilledWhileSampling:
+        def sample(self, trial):
+            with sqlite3.connect(db) as con:
+                seen["beats"] = con.execute("SELECT trial_id FROM trial_heartbeats").fetchall()
+            seen["worker"] = trial.user_attrs.get("worker")
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        study.optimize(make_objective(KilledWhileSampling(), None, label="w0"), n_trials=1)
+    assert seen == {"beats": [(study.trials[0]._trial_id,)], "worker": "w0"}

@@ -192,9 +192,10 @@ def fail_stale(study, grace_s: float) -> None:
     """Fail trials whose worker stopped sending heartbeats, and queue their retries.
 
     Optuna only sees trials that sent a first heartbeat; a worker killed between creating a
-    trial and that first beat leaves it RUNNING for ever.  Such a trial never reached the
-    objective (no ``config`` attribute), so one that is older than ``grace_s`` is failed and
-    retried here the same way."""
+    trial and that first beat leaves it RUNNING for ever.  The objective beats before it
+    writes its ``worker`` attribute (:func:`~hwcodesign.explore.trial.first_heartbeat`), so
+    a RUNNING trial without that attribute that is older than ``grace_s`` has no heartbeat
+    and never will: it is failed and retried here the same way."""
     import datetime
 
     from optuna.storages import RetryHeartbeatStaleTrialCallback, fail_stale_trials
@@ -203,7 +204,7 @@ def fail_stale(study, grace_s: float) -> None:
     fail_stale_trials(study)
     now = datetime.datetime.now()
     for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
-        if "config" in t.user_attrs or t.datetime_start is None or \
+        if "worker" in t.user_attrs or t.datetime_start is None or \
                 (now - t.datetime_start).total_seconds() <= grace_s:
             continue
         try:

@@ -60,13 +60,26 @@ def _completed_twin(trial, config: dict):
     return None
 
 
+def first_heartbeat(trial) -> None:
+    """Record the trial's heartbeat now, before the objective writes anything (storages with
+    heartbeats only).  Optuna's heartbeat thread records its first beat while the objective
+    already runs; a worker killed before that beat leaves a RUNNING trial that Optuna never
+    fails.  With this beat first, every trial that has a ``worker`` attribute has a heartbeat,
+    and :func:`~hwcodesign.explore.study.fail_stale` fails the others."""
+    storage = getattr(trial.study, "_storage", None)  # Optuna keeps the storage private
+    interval = getattr(storage, "get_heartbeat_interval", lambda: None)()
+    if interval is not None:
+        storage.record_heartbeat(trial._trial_id)
+
+
 def make_objective(space: SearchSpace, evaluator, *, out_dir=None, label: str = ""):
     """The objective function of a worker (returns the space's objective values)."""
 
     def objective(trial):
+        first_heartbeat(trial)
+        trial.set_user_attr("worker", label)
         config = space.sample(trial)
         trial.set_user_attr("config", config)
-        trial.set_user_attr("worker", label)
         twin = _completed_twin(trial, config)
         if twin is not None:  # samplers re-propose points of a discrete space: reuse them
             trial.set_user_attr("duplicate_of", twin.number)

@@ -32,7 +32,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import FACES, shared_images  # noqa: E402
 
-from hwcodesign.cost.estimate import HLSDesign, ModelDims, Widths, estimate  # noqa: E402
+from hwcodesign.cost import HLSDesign, ModelDims, Widths, estimate  # noqa: E402
 from hwcodesign.ert import ShapePredictor, load_dat  # noqa: E402
 from hwcodesign.ert.metrics import nme  # noqa: E402
 from hwcodesign.quantize import QuantSpec, quantize_ert  # noqa: E402

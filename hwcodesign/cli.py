@@ -261,7 +261,7 @@ def cmd_export_hls(args) -> int:
     if str(args.model).endswith(".pt"):  # a stage-wise checkpoint: a codebook conv layer
         return _export_conv_hls(args)
     from .cost import load_target
-    from .cost.estimate import HLSDesign
+    from .cost import HLSDesign
     from .ert import load_dat
     from .quantize import QuantSpec, quantize_ert
     from .resources import resolve_model

@@ -6,7 +6,7 @@ import pytest
 from test_hls_conv import needs_gxx, random_layer
 
 from hwcodesign.cost.conv_estimate import ADD_FILL, MAC_FILL, ConvDims, estimate_conv
-from hwcodesign.cost.estimate import bram18_for
+from hwcodesign.cost import bram18_for
 from hwcodesign.quantize.fixed_conv import ConvQuantSpec, quantize_conv
 from hwcodesign.verify.conv_project import export_verified_conv
 from hwcodesign.verify.project import verify_project

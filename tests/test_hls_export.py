@@ -15,7 +15,7 @@ import pytest
 import yaml
 
 from hwcodesign.emit import MARKER, c_comment, c_identifier, c_string_literal
-from hwcodesign.emit import hls_ert
+from hwcodesign.emit import hls_ert, tb_data
 from hwcodesign.ert.model import random_model
 from hwcodesign.errors import ConfigError, ExportError, VerifyError
 from hwcodesign.quantize import QuantSpec, quantize_ert
@@ -30,7 +30,7 @@ def export_hls(fixed, out, **kw):
     """The emit stage with the emulator's golden outputs, as the verify stage passes them."""
     faces = kw.get("tb_faces")
     if faces is None:
-        faces = hls_ert.default_tb_faces()
+        faces = tb_data.default_tb_faces()
     try:
         expected = emulate(fixed, [(im, np.asarray(b).reshape(-1, 4)) for im, b in faces])
     except Exception:  # bad faces: let export_hls itself report them
@@ -202,7 +202,7 @@ def test_design_variants_compile_with_werror(tmp_path, small_fixed, storage, fac
         assert lines[1].strip().startswith("for (") and lines[2] == "#pragma HLS PIPELINE II=1"
     # trees are padded to a multiple of the factor, with zero leaves
     trees = [int(v) for v in re.findall(r"constexpr int C\d_TREES = (\d+);", data)]
-    assert trees == [hls_ert.padded_trees(6, factor)] * 3
+    assert trees == [tb_data.padded_trees(6, factor)] * 3
 
 
 
@@ -211,13 +211,13 @@ def test_ddr_leaf_table_is_leaf_major(tmp_path, small_fixed, factor):
     """leaves.bin holds, per cascade, leaf 0 of every (padded) tree, then leaf 1, ...: the row of
     tree t's leaf l starts at C<c>_LEAF_OFFSET + (l * TREES + t) * 2N, as the README says."""
     path = export_hls(small_fixed, tmp_path / "p", leaf_storage="ddr", trees_in_parallel=factor)
-    table = hls_ert.read_leaves(path / "tb_data" / "leaves.bin")
+    table = tb_data.read_leaves(path / "tb_data" / "leaves.bin")
     data = (path / "firmware" / "ert_predictor_data.h").read_text()
     offsets = [int(v) for v in re.findall(r"C\d+_LEAF_OFFSET = (\d+);", data)]
     dims = 2 * small_fixed.n_landmarks
     assert len(offsets) == len(small_fixed.cascades)
     for c, cas in enumerate(small_fixed.cascades):
-        trees = hls_ert.padded_trees(cas.n_trees, factor)
+        trees = tb_data.padded_trees(cas.n_trees, factor)
         for t in range(trees):
             for leaf in range(cas.leaves_q.shape[1]):
                 start = offsets[c] + (leaf * trees + t) * dims
@@ -254,8 +254,8 @@ def test_project_files_and_config(tmp_path, small_fixed):
         assert needle in tcl, needle
     readme = (path / "README.md").read_text()
     assert "vitis_hls -f build.tcl" in readme and "HWCFACE1" in readme
-    expected = hls_ert.read_landmarks(path / "tb_data" / "expected.bin")
-    assert np.array_equal(expected, emulate(small_fixed, hls_ert.default_tb_faces()))
+    expected = tb_data.read_landmarks(path / "tb_data" / "expected.bin")
+    assert np.array_equal(expected, emulate(small_fixed, tb_data.default_tb_faces()))
     with pytest.raises(ExportError, match="would replace"):
         export_hls(small_fixed, tmp_path / "other", extra_config={"design": {"ap_types": True}})
 
@@ -433,11 +433,11 @@ def test_missing_compiler_is_a_clear_error(tmp_path, small_fixed, monkeypatch):
 
 def test_mismatches_are_reported(tmp_path, small_fixed):
     path = export_hls(small_fixed, tmp_path / "p")
-    expected = hls_ert.read_landmarks(path / "tb_data" / "expected.bin")
+    expected = tb_data.read_landmarks(path / "tb_data" / "expected.bin")
     tampered = expected.copy()
     tampered[1, 2, 1] += 1
     tampered[3, 0, 0] -= 7
-    (path / "tb_data" / "expected.bin").write_bytes(hls_ert.write_landmarks(tampered))
+    (path / "tb_data" / "expected.bin").write_bytes(tb_data.write_landmarks(tampered))
     result = csim.run_testbench(path)
     assert not result.passed and result.mismatches == 2 and result.returncode == 1
     first = result.first_mismatches[0]

@@ -322,7 +322,7 @@ def test_dl_fixed_point_tracks_its_float_model():
 
 @pytest.mark.parametrize("method", ["vq", "dl"])
 def test_cost_model_counts_equal_the_emulator_counters(method):
-    from hwcodesign.cost.estimate import HLSDesign, ModelDims, Widths, estimate, operation_counts
+    from hwcodesign.cost import HLSDesign, ModelDims, Widths, estimate, operation_counts
     from hwcodesign.quantize import quantize_ert
     from hwcodesign.verify import Counters, emulate
 
@@ -355,7 +355,7 @@ def test_cost_model_counts_equal_the_emulator_counters(method):
 
 
 def test_codebooks_shrink_the_leaf_memory_and_dl_the_tree_cycles():
-    from hwcodesign.cost.estimate import HLSDesign, ModelDims, Widths, estimate
+    from hwcodesign.cost import HLSDesign, ModelDims, Widths, estimate
 
     model = random_model(18, n_landmarks=20, n_cascades=2, n_trees=200, depth=4, pool_size=50)
     est = {}
@@ -446,7 +446,7 @@ def test_exported_codebook_project_verifies(tmp_path, method):
     import yaml
 
     from hwcodesign.cost import load_target
-    from hwcodesign.cost.estimate import HLSDesign
+    from hwcodesign.cost import HLSDesign
     from hwcodesign.quantize import quantize_ert
     from hwcodesign.verify.project import export_verified, verify_project
 
@@ -465,8 +465,8 @@ def test_exported_codebook_project_verifies(tmp_path, method):
 
 
 def test_codebook_errors_name_what_and_where(tmp_path):
-    from hwcodesign.cost.estimate import HLSDesign, ModelDims, estimate
-    from hwcodesign.emit import hls_ert
+    from hwcodesign.cost import HLSDesign, ModelDims, estimate
+    from hwcodesign.emit import hls_ert, tb_data
     from hwcodesign.errors import ExportError
     from hwcodesign.quantize import QuantSpec, quantize_ert
     from hwcodesign.verify import emulate
@@ -484,7 +484,7 @@ def test_codebook_errors_name_what_and_where(tmp_path):
     with pytest.raises(ConfigError, match="code_acc_bits"):
         QuantSpec(code_acc_bits=41)
     fixed = quantize_ert(model, leaf_codebook=cb)
-    faces = hls_ert.default_tb_faces()
+    faces = tb_data.default_tb_faces()
     with pytest.raises(ExportError, match="on chip.*'ddr'"):
         hls_ert.export_hls(fixed, tmp_path / "x", leaf_storage="ddr",
                            expected=emulate(fixed, faces))

@@ -1,11 +1,12 @@
 """Cost stage: target boards and GPUs (``targets/*.yaml``), the analytic latency/resource model
-of the ERT kernel, a roofline for GPUs and its per-layer form over ONNX graphs
+of the ERT kernel (its inputs in :mod:`.ert_design`, the FPGA building blocks it counts in
+:mod:`.fpga_blocks`), a roofline for GPUs and its per-layer form over ONNX graphs
 (:mod:`.gpu_roofline`).  Formulas and their limits: ``ESTIMATOR.md``."""
 
 from .conv_estimate import ConvDims, ConvEstimate, estimate_conv
-from .estimate import (Estimate, HLSDesign, ModelDims, Widths, bram18_for, choose_leaf_storage,
-                       dsp_for, estimate, index_bits, index_bytes, operation_counts, roofline,
-                       uram_for)
+from .ert_design import HLSDesign, ModelDims, Widths
+from .estimate import Estimate, choose_leaf_storage, estimate, operation_counts, roofline
+from .fpga_blocks import bram18_for, dsp_for, index_bits, index_bytes, uram_for
 from .gpu_roofline import RooflineReport, graph_macs, roofline_onnx
 from .targets import FPGATarget, GPUTarget, Target, list_targets, load_target
 

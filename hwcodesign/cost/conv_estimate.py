@@ -17,7 +17,7 @@ multiply-accumulate loop (f_add without the multiply):
 
 DSPs: one multiplier dsp(input_bits, weight_bits) for the dot products, and for DL one
 dsp(lam_bits, response_bits) for R = Y Lambda.  Memories, one bank each, in BRAM18
-(:func:`~hwcodesign.cost.estimate.bram18_for`): the response planes S K P x response_bits, the
+(:func:`~hwcodesign.cost.fpga_blocks.bram18_for`): the response planes S K P x response_bits, the
 DL atom responses L P x 32, the output accumulators M Q x 32, and the ROMs (codebook or
 dictionary S N' rows x weight_bits, Lambda and its indices, Gamma, the bias).  The input and
 output stay in DDR behind their m_axi ports; their transfer is not counted separately (the
@@ -36,9 +36,9 @@ from dataclasses import dataclass, field
 
 from ..errors import ConfigError
 from ..quantize.fixed_conv import ConvQuantSpec, FixedConv
-from .estimate import (ADD_LATENCY, BASE_FFS, BASE_LUTS, LOOP_OVERHEAD, M_AXI_FFS, M_AXI_LUTS,
-                       MUL_LATENCY, READ_LATENCY, _capacity_of, _fpga, bram18_for, dsp_for,
-                       index_bits)
+from .fpga_blocks import (ADD_LATENCY, BASE_FFS, BASE_LUTS, LOOP_OVERHEAD, M_AXI_FFS,
+                          M_AXI_LUTS, MUL_LATENCY, READ_LATENCY, bram18_for, capacity_of, dsp_for,
+                          fpga_target, index_bits)
 
 #: pipeline fill of a multiply-accumulate loop and of an add loop
 MAC_FILL = READ_LATENCY + MUL_LATENCY + ADD_LATENCY + LOOP_OVERHEAD
@@ -174,7 +174,7 @@ def estimate_conv(dims: ConvDims, spec: ConvQuantSpec, target,
     FPGATarget) at ``clock_mhz`` (default: the target's clock)."""
     if isinstance(dims, tuple):
         dims = ConvDims.of(*dims)
-    t = _fpga(target)
+    t = fpga_target(target)
     mems = _memories(dims, spec)
     dsps = dsp_for(spec.input_bits, spec.weight_bits)
     if dims.method == "dl":
@@ -186,4 +186,4 @@ def estimate_conv(dims: ConvDims, spec: ConvQuantSpec, target,
         "ffs": BASE_FFS + ports * M_AXI_FFS + 16 * spec.acc_bits,
     }
     return ConvEstimate(t.name, float(clock_mhz or t.clock_mhz), conv_cycles(dims), mems,
-                        resources, _capacity_of(t))
+                        resources, capacity_of(t))

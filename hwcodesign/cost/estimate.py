@@ -27,31 +27,18 @@ other settings describe variants of it.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
-from typing import Mapping
+from dataclasses import dataclass
 
 from ..errors import ConfigError
+from .ert_design import HLSDesign, ModelDims, Widths
+from .fpga_blocks import (ADD_LATENCY, BASE_FFS, BASE_LUTS, DDR_LATENCY_NS, DDR_OUTSTANDING,
+                          LOOP_OVERHEAD, M_AXI_FFS, M_AXI_LUTS, MUL_LATENCY, PORTS_PER_BANK,
+                          READ_LATENCY, URAM_BITS, bram18_for, bytes_of, capacity_of, dsp_for,
+                          fpga_target, index_bits, index_bytes, uram_for)
 from .targets import FPGATarget, GPUTarget, load_target
 
-# ----------------------------------------------------------------------------- constants
-#: BRAM18 aspect ratios (width bits, depth): 1/2/4-bit modes hold 16 Kb, 9/18/36-bit modes
-#: 18 Kb including the parity bits (36 is the simple-dual-port width, UG573).
-BRAM18_CONFIGS = ((1, 16384), (2, 8192), (4, 4096), (9, 2048), (18, 1024), (36, 512))
-BRAM18_BITS = 18432
-#: UltraRAM: a fixed 4096 x 72 block (288 Kb), no other aspect ratio (UG573).
-URAM_WIDTH, URAM_DEPTH = 72, 4096
-URAM_BITS = URAM_WIDTH * URAM_DEPTH
-#: DSP48E2 multiplier: 27 x 18 bits, signed (UG579).
-DSP_A_BITS, DSP_B_BITS = 27, 18
-#: Ports of one BRAM/URAM bank (true dual port).
-PORTS_PER_BANK = 2
+# ------------------------------------------------------------------------- ERT kernel constants
 
-#: Pipeline latencies in cycles, assumed at 250-300 MHz on UltraScale+.
-READ_LATENCY = 1        # BRAM/URAM read, Vitis HLS's default latency (data the next cycle)
-MUL_LATENCY = 4         # a (possibly multi-DSP) fixed-point multiply, fully pipelined
-ADD_LATENCY = 1         # an add, subtract, compare or saturate
-MUX_LATENCY = 1         # selecting a landmark out of a register-partitioned shape
-LOOP_OVERHEAD = 1       # entering/leaving one iteration of a loop that is not pipelined
 #: One tree level: read the split, read its two feature pixels, compare and pick the child.
 LEVEL_LATENCY = READ_LATENCY + READ_LATENCY + ADD_LATENCY
 #: Similarity fit: read, multiply, add the pair, accumulate, multiply by 1/|mean|^2, saturate.
@@ -66,329 +53,15 @@ OUTPUT_LATENCY = READ_LATENCY + MUL_LATENCY + ADD_LATENCY + 1
 IMAGE_COORD_BITS = 32
 #: Width of one ``leaf_of`` entry (the chosen leaf of a tree, declared ``int``).
 LEAF_INDEX_BITS = 32
-#: First-word latency of a DDR read from the PL (AXI interconnect + controller + DRAM).
-DDR_LATENCY_NS = 250.0
-#: Reads an AXI master keeps in flight (Vitis HLS ``num_read_outstanding`` default).
-DDR_OUTSTANDING = 16
-#: Rough LUT/FF figures (see ESTIMATOR.md): control FSM + AXI-Lite + one AXI master (the
-#: image and landmarks); one more AXI master when leaves are in DDR.
-BASE_LUTS, BASE_FFS = 2500, 3000
-M_AXI_LUTS, M_AXI_FFS = 1500, 2000
 #: A leaf table at least this big prefers UltraRAM under ``leaf_storage='auto'``.
 URAM_PREFERRED_BITS = URAM_BITS
 
-LEAF_STORAGES = ("bram", "uram", "ddr", "auto")
-IMAGE_STORAGES = ("ddr", "onchip")
-TREE_SCHEDULES = ("sequential", "pipelined")
-DDR_PORT_BITS = (32, 64, 128, 256, 512)
 OP_KEYS = ("transform_macs", "feature_macs", "comparisons", "leaf_adds", "image_reads",
            "bytes_image", "bytes_splits", "bytes_leaves", "bytes_leaf_exps", "bytes_pool")
 #: the extra counts of models with leaf codebooks (the emulator's CODEBOOK_KEYS)
 CODEBOOK_OP_KEYS = ("code_adds", "decode_macs", "bytes_codebook")
 #: the memories of leaf codebooks (in place of ``leaves`` / ``leaf_exps``)
 CODEBOOK_MEMORIES = ("leaf_codes", "codewords", "codeword_exps", "atoms")
-
-
-# ----------------------------------------------------------------------------- small helpers
-def index_bits(count: int) -> int:
-    """Bits of the narrowest unsigned integer that indexes ``count`` items (at least 1)."""
-    return max(1, (int(count) - 1).bit_length())
-
-
-def index_bytes(count: int) -> int:
-    """Bytes of the narrowest whole-byte unsigned integer that indexes ``count`` items."""
-    return (index_bits(count) + 7) // 8
-
-
-def _bytes_of(bits: int) -> int:
-    return (int(bits) + 7) // 8
-
-
-def bram18_for(depth: int, width: int) -> int:
-    """BRAM18s for one memory bank of ``depth`` words of ``width`` bits: the best aspect ratio
-    of :data:`BRAM18_CONFIGS`, ``ceil(width / w) * ceil(depth / d)`` (0 for an empty one)."""
-    if depth <= 0 or width <= 0:
-        return 0
-    return min(-(-width // w) * -(-depth // d) for w, d in BRAM18_CONFIGS)
-
-
-def uram_for(depth: int, width: int) -> int:
-    """UltraRAMs for one bank: ``ceil(width / 72) * ceil(depth / 4096)``."""
-    if depth <= 0 or width <= 0:
-        return 0
-    return -(-width // URAM_WIDTH) * -(-depth // URAM_DEPTH)
-
-
-def dsp_for(a_bits: int, b_bits: int) -> int:
-    """DSP48E2s for one signed ``a_bits`` x ``b_bits`` multiplier: 1 up to 27 x 18, else the
-    partial products of 26- and 17-bit slices (plus sign), in the cheaper orientation."""
-
-    def tiles(a, b):
-        return max(1, -(-(a - 1) // (DSP_A_BITS - 1))) * max(1, -(-(b - 1) // (DSP_B_BITS - 1)))
-
-    return min(tiles(a_bits, b_bits), tiles(b_bits, a_bits))
-
-
-def _int(where: str, name: str, value, low: int, high: int | None = None) -> int:
-    rng = f"[{low}, {high}]" if high is not None else f">= {low}"
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ConfigError(f"{where}: {name} must be an integer {rng}, got {value!r}")
-    if value < low or (high is not None and value > high):
-        raise ConfigError(f"{where}: {name} = {value} is outside its allowed range {rng}")
-    return value
-
-
-def _from_mapping(cls, values, where: str):
-    if isinstance(values, cls):
-        return values
-    if values is None:
-        return cls()
-    if not isinstance(values, Mapping):
-        raise ConfigError(f"{where}: expected a mapping of field: value, got {values!r}")
-    known = [f.name for f in fields(cls)]
-    for key in values:
-        if key not in known:
-            raise ConfigError(f"{where}: unknown field {key!r}; known fields: "
-                              + ", ".join(known))
-    return cls(**values)
-
-
-# ----------------------------------------------------------------------------- inputs
-@dataclass(frozen=True)
-class Widths:
-    """Bit widths the cost model needs (a :class:`~hwcodesign.quantize.QuantSpec` has them
-    all): leaves, feature-pool deltas, split thresholds, the shape accumulator and the
-    similarity coefficients.  Pixels are uint8."""
-
-    leaf_bits: int = 16
-    leaf_exponent_bits: int = 0     # per-leaf shifts (QuantSpec per_leaf scales); 0 = none
-    delta_bits: int = 16
-    threshold_bits: int = 9
-    shape_bits: int = 32
-    coef_bits: int = 18
-    #: leaf codebooks only (QuantSpec fields of the same names)
-    codeword_bits: int = 16
-    atom_bits: int = 16
-    code_bits: int = 16
-    code_acc_bits: int = 32
-
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            low = 0 if f.name == "leaf_exponent_bits" else 1
-            _int("widths", f.name, getattr(self, f.name), low, 64)
-
-    @classmethod
-    def from_mapping(cls, values) -> "Widths":
-        return _from_mapping(cls, values, "widths")
-
-    @classmethod
-    def of(cls, obj) -> "Widths":
-        """``obj`` as Widths: Widths, None (the defaults), a mapping of these five fields, or
-        any object with them as attributes (a ``QuantSpec``)."""
-        if obj is None or isinstance(obj, (cls, Mapping)):
-            return cls.from_mapping(obj)
-        names = [f.name for f in fields(cls)]
-        missing = [n for n in names if not hasattr(obj, n) and n not in _CODEBOOK_WIDTHS]
-        if missing:
-            raise ConfigError(f"widths: {type(obj).__name__} has no {missing[0]!r}; give "
-                              f"Widths, a QuantSpec or a mapping of {', '.join(names)}")
-        return cls(**{n: getattr(obj, n) for n in names if hasattr(obj, n)})
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-
-_CODEBOOK_WIDTHS = ("codeword_bits", "atom_bits", "code_bits", "code_acc_bits")
-
-
-@dataclass(frozen=True)
-class ModelDims:
-    """The sizes of an ERT model: N landmarks and (n_trees, depth, pool_size) per cascade,
-    and, for leaf codebooks, per cascade ``("vq", K)`` or ``("dl", L, alpha)`` in
-    ``codebooks`` (empty: plain leaves everywhere; None in it: a plain cascade)."""
-
-    n_landmarks: int
-    cascades: tuple = ()
-    codebooks: tuple = ()
-
-    def __post_init__(self) -> None:
-        _int("model dims", "n_landmarks", self.n_landmarks, 1)
-        if isinstance(self.cascades, (str, bytes)) or not hasattr(self.cascades, "__iter__"):
-            raise ConfigError("model dims: cascades must be a list of (n_trees, depth, "
-                              f"pool_size), got {self.cascades!r}")
-        out = []
-        for c, cas in enumerate(self.cascades):
-            if isinstance(cas, Mapping):
-                try:
-                    cas = (cas["n_trees"], cas["depth"], cas["pool_size"])
-                except KeyError as exc:
-                    raise ConfigError(f"model dims: cascade {c} lacks {exc.args[0]!r}") from None
-            try:
-                t, d, p = cas
-            except (TypeError, ValueError):
-                raise ConfigError(f"model dims: cascade {c} must be (n_trees, depth, "
-                                  f"pool_size), got {cas!r}") from None
-            where = f"model dims: cascade {c}"
-            out.append((_int(where, "n_trees", t, 1), _int(where, "depth", d, 1, 24),
-                        _int(where, "pool_size", p, 1)))
-        if not out:
-            raise ConfigError("model dims: a model needs at least one cascade")
-        object.__setattr__(self, "cascades", tuple(out))
-        object.__setattr__(self, "codebooks", _codebook_dims(self.codebooks, len(out)))
-
-    @classmethod
-    def of(cls, obj) -> "ModelDims":
-        """``obj`` as ModelDims: ModelDims, an ``ERTModel`` or ``FixedERT`` (anything with
-        ``n_landmarks`` and cascades having ``n_trees``, ``depth``, ``feature_pool_size``),
-        a mapping ``{n_landmarks, cascades}`` or a pair ``(n_landmarks, cascades)``."""
-        if isinstance(obj, cls):
-            return obj
-        if isinstance(obj, Mapping):
-            unknown = [k for k in obj if k not in ("n_landmarks", "cascades", "codebooks")]
-            if unknown or "n_landmarks" not in obj:
-                raise ConfigError("model dims: expected the keys n_landmarks, cascades and "
-                                  "codebooks, got " + ", ".join(map(repr, obj)))
-            return cls(obj["n_landmarks"], obj.get("cascades", ()), obj.get("codebooks") or ())
-        if hasattr(obj, "n_landmarks") and hasattr(obj, "cascades"):
-            try:
-                cas = [(c.n_trees, c.depth, c.feature_pool_size) for c in obj.cascades]
-            except AttributeError:
-                return cls(obj.n_landmarks, list(obj.cascades))
-            codes = [getattr(c, "codebook", None) for c in obj.cascades]
-            books = [None if b is None else (b.method, b.size) if b.method == "vq"
-                     else (b.method, b.size, b.nonzeros) for b in codes]
-            return cls(obj.n_landmarks, cas, books if any(codes) else ())
-        if isinstance(obj, (tuple, list)) and len(obj) == 2:
-            return cls(obj[0], obj[1])
-        raise ConfigError(f"model dims: cannot read the sizes of {type(obj).__name__}")
-
-    @property
-    def n_cascades(self) -> int:
-        return len(self.cascades)
-
-    def leaf_values(self) -> int:
-        """Leaf values of the whole model: sum of T * 2^d * 2N."""
-        return sum(t * (1 << d) * 2 * self.n_landmarks for t, d, _ in self.cascades)
-
-    def to_dict(self) -> dict:
-        out = {"n_landmarks": self.n_landmarks, "cascades": [list(c) for c in self.cascades]}
-        if self.codebooks:
-            out["codebooks"] = [None if b is None else list(b) for b in self.codebooks]
-        return out
-
-    def codebook(self, cascade: int):
-        """``("vq", K)``, ``("dl", L, alpha)`` or None (plain leaves) for a cascade."""
-        return self.codebooks[cascade] if self.codebooks else None
-
-
-def _codebook_dims(codebooks, n_cascades: int) -> tuple:
-    """Validated ``codebooks`` of ModelDims: () or one entry per cascade."""
-    if codebooks is None or (hasattr(codebooks, "__len__") and len(codebooks) == 0):
-        return ()
-    if isinstance(codebooks, (str, bytes)) or not hasattr(codebooks, "__iter__"):
-        raise ConfigError(f"model dims: codebooks must be a list, got {codebooks!r}")
-    books = list(codebooks)
-    if len(books) != n_cascades:
-        raise ConfigError(f"model dims: codebooks has {len(books)} entries for {n_cascades} "
-                          "cascades")
-    out = []
-    for c, b in enumerate(books):
-        where = f"model dims: cascade {c}'s codebook"
-        if b is None:
-            out.append(None)
-        elif isinstance(b, (list, tuple)) and len(b) == 2 and b[0] == "vq":
-            out.append(("vq", _int(where, "codewords", b[1], 1)))
-        elif isinstance(b, (list, tuple)) and len(b) == 3 and b[0] == "dl":
-            size = _int(where, "atoms", b[1], 1)
-            out.append(("dl", size, _int(where, "nonzeros", b[2], 1, size)))
-        else:
-            raise ConfigError(f"{where} must be ['vq', K], ['dl', L, alpha] or null, got {b!r}")
-    return tuple(out)
-
-
-@dataclass(frozen=True)
-class HLSDesign:
-    """The kernel's design choices (see ESTIMATOR.md for what each one changes).
-
-    - ``trees_in_parallel``: tree lanes L, 1..T; the tree arrays are partitioned by L and
-      every lane has its own copy of the feature pixels.
-    - ``leaf_storage``: ``bram``, ``uram``, ``ddr`` or ``auto`` (on chip if it fits the target,
-      UltraRAM first for big leaf tables on parts that have it, else DDR).
-    - ``pixel_ports``: image reads issued per cycle in the feature stage, 1 or 2.
-    - ``clock_mhz``: kernel clock; None takes the target's default.
-    - ``tree_schedule``: ``sequential`` (the kernel template: walk all trees L at a time, one
-      dependent level after another, then add the chosen leaves L trees at a time) or
-      ``pipelined`` (tree walks pipelined at one level per cycle per lane, the leaf addition
-      overlapping the next walk).
-    - ``image_storage``: ``ddr`` (the template: single-pixel AXI reads of the image) or
-      ``onchip`` (a buffer holding the face's pixels; filling it is not modelled).
-    - ``share_datapath``: one transform/feature/tree datapath used by every cascade; False
-      (the template) instantiates one per cascade.
-    - ``transform_macs_per_cycle``: parallel MACs of the similarity fit (4 = one landmark per
-      cycle, the template).
-    - ``leaf_values_per_cycle``: leaf values each lane adds per cycle, 1..2N; None = 1 for the
-      sequential schedule (the template's LEAF_ADD loop), 2N for the pipelined one.
-    - ``ddr_share``: fraction of the target's peak DDR bandwidth the kernel gets (DRAM
-      efficiency on short bursts and sharing with the CPU/other masters).
-    - ``ddr_port_bits``: width of the AXI master that reads DDR leaves.
-    - ``ddr_overlap``: pipelined schedule only: DDR leaf reads overlap the tree walks.
-    """
-
-    trees_in_parallel: int = 1
-    leaf_storage: str = "auto"
-    pixel_ports: int = 1
-    clock_mhz: float | None = None
-    tree_schedule: str = "sequential"
-    image_storage: str = "ddr"
-    share_datapath: bool = False
-    transform_macs_per_cycle: int = 4
-    leaf_values_per_cycle: int | None = None
-    ddr_share: float = 0.5
-    ddr_port_bits: int = 128
-    ddr_overlap: bool = True
-
-    def __post_init__(self) -> None:
-        w = "HLS design"
-        _int(w, "trees_in_parallel", self.trees_in_parallel, 1)
-        for name, choices in (("leaf_storage", LEAF_STORAGES), ("image_storage", IMAGE_STORAGES),
-                              ("tree_schedule", TREE_SCHEDULES)):
-            if getattr(self, name) not in choices:
-                raise ConfigError(f"{w}: {name} must be one of {', '.join(choices)}, got "
-                                  f"{getattr(self, name)!r}")
-        if isinstance(self.pixel_ports, bool) or self.pixel_ports not in (1, 2):
-            raise ConfigError(f"{w}: pixel_ports must be 1 or 2, got {self.pixel_ports!r}")
-        if self.clock_mhz is not None:
-            c = self.clock_mhz
-            if isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(c) \
-                    or not 0 < c <= 1000:
-                raise ConfigError(f"{w}: clock_mhz must be a number in (0, 1000] or None (the "
-                                  f"target's default), got {c!r}")
-        _int(w, "transform_macs_per_cycle", self.transform_macs_per_cycle, 1, 256)
-        if self.leaf_values_per_cycle is not None:
-            _int(w, "leaf_values_per_cycle", self.leaf_values_per_cycle, 1)
-        s = self.ddr_share
-        if isinstance(s, bool) or not isinstance(s, (int, float)) or not 0 < s <= 1:
-            raise ConfigError(f"{w}: ddr_share must be a number in (0, 1], got {s!r}")
-        if isinstance(self.ddr_port_bits, bool) or self.ddr_port_bits not in DDR_PORT_BITS:
-            raise ConfigError(f"{w}: ddr_port_bits must be one of "
-                              f"{', '.join(map(str, DDR_PORT_BITS))}, got {self.ddr_port_bits!r}")
-        for name in ("ddr_overlap", "share_datapath"):
-            if not isinstance(getattr(self, name), bool):
-                raise ConfigError(f"{w}: {name} must be true or false, got "
-                                  f"{getattr(self, name)!r}")
-
-    @classmethod
-    def from_mapping(cls, values) -> "HLSDesign":
-        return _from_mapping(cls, values, "HLS design")
-
-    def values_per_cycle(self, n_landmarks: int) -> int:
-        """Leaf values each lane adds per cycle (resolving None by the schedule)."""
-        if self.leaf_values_per_cycle is not None:
-            return self.leaf_values_per_cycle
-        return 1 if self.tree_schedule == "sequential" else 2 * n_landmarks
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 # ----------------------------------------------------------------------------- counts
@@ -416,7 +89,7 @@ def operation_counts(n_landmarks: int, cascades, widths=None, codebooks=None) ->
     n = dims.n_landmarks
     per = []
     for t, d, p in dims.cascades:
-        split_bytes = 2 * index_bytes(p) + _bytes_of(w.threshold_bits)
+        split_bytes = 2 * index_bytes(p) + bytes_of(w.threshold_bits)
         per.append({
             "transform_macs": 4 * n + 2 if n > 1 else 0,
             "feature_macs": 6 * p,
@@ -425,9 +98,9 @@ def operation_counts(n_landmarks: int, cascades, widths=None, codebooks=None) ->
             "image_reads": p,
             "bytes_image": p,
             "bytes_splits": t * d * split_bytes,
-            "bytes_leaves": t * 2 * n * _bytes_of(w.leaf_bits),
-            "bytes_leaf_exps": t * _bytes_of(w.leaf_exponent_bits),
-            "bytes_pool": p * (index_bytes(n) + 2 * _bytes_of(w.delta_bits)),
+            "bytes_leaves": t * 2 * n * bytes_of(w.leaf_bits),
+            "bytes_leaf_exps": t * bytes_of(w.leaf_exponent_bits),
+            "bytes_pool": p * (index_bytes(n) + 2 * bytes_of(w.delta_bits)),
         })
     keys = OP_KEYS
     if dims.codebooks:
@@ -440,13 +113,13 @@ def operation_counts(n_landmarks: int, cascades, widths=None, codebooks=None) ->
             ops["bytes_leaf_exps"] = 0
             if book[0] == "vq":
                 ops["bytes_leaves"] = t * index_bytes(book[1])
-                ops["bytes_codebook"] = t * (2 * n * _bytes_of(w.codeword_bits)
-                                             + _bytes_of(w.leaf_exponent_bits))
+                ops["bytes_codebook"] = t * (2 * n * bytes_of(w.codeword_bits)
+                                             + bytes_of(w.leaf_exponent_bits))
             else:
                 _, size, alpha = book
                 ops.update(leaf_adds=2 * n, code_adds=t * alpha, decode_macs=2 * n * size,
-                           bytes_leaves=t * alpha * (index_bytes(size) + _bytes_of(w.code_bits)),
-                           bytes_codebook=2 * n * size * _bytes_of(w.atom_bits))
+                           bytes_leaves=t * alpha * (index_bytes(size) + bytes_of(w.code_bits)),
+                           bytes_codebook=2 * n * size * bytes_of(w.atom_bits))
     total = {k: sum(c[k] for c in per) for k in keys}
     total["output_macs"] = 2 * n
     return {"cascades": per, "total": total}
@@ -492,7 +165,7 @@ class Estimate:
         t = load_target(target)
         if not isinstance(t, FPGATarget):
             raise ConfigError(f"target {t.name!r} is a {t.kind}; resources compare with FPGAs")
-        return _capacity_of(t)
+        return capacity_of(t)
 
     def utilization(self, target=None) -> dict:
         """Used / available for each resource (on this estimate's target by default)."""
@@ -586,10 +259,6 @@ class Estimate:
         v = self.violations()
         lines += ["", "fits: yes" if not v else "fits: NO (" + "; ".join(v) + ")"]
         return "\n".join(lines)
-
-
-def _capacity_of(t: FPGATarget) -> dict:
-    return {"bram18": t.bram18, "uram": t.uram, "dsps": t.dsps, "luts": t.luts, "ffs": t.ffs}
 
 
 def _shape_in_registers(n: int, design: HLSDesign) -> bool:
@@ -786,7 +455,7 @@ def _cycles(dims: ModelDims, w: Widths, design: HLSDesign, storage: str, clock_m
     if storage == "ddr":
         ddr = dict(link, overlap=design.ddr_overlap and design.tree_schedule == "pipelined",
                    bytes_per_face=0)
-    row_bytes = 2 * n * _bytes_of(w.leaf_bits)
+    row_bytes = 2 * n * bytes_of(w.leaf_bits)
     if design.image_storage == "ddr":   # single-byte reads, DDR_OUTSTANDING in flight per port
         pixels_per_cycle = design.pixel_ports * min(1.0, DDR_OUTSTANDING
                                                     / link["latency_cycles"])
@@ -890,7 +559,7 @@ def choose_leaf_storage(dims, widths, design, target) -> str:
     has URAM), else DDR.  A fixed choice is returned as it is."""
     dims, w = ModelDims.of(dims), Widths.of(widths)
     design = HLSDesign.from_mapping(design)
-    t = _fpga(target)
+    t = fpga_target(target)
     if design.leaf_storage != "auto":
         return design.leaf_storage
     order = ["bram", "uram"]
@@ -911,21 +580,13 @@ def choose_leaf_storage(dims, widths, design, target) -> str:
     return order[0] if dims.codebooks else "ddr"
 
 
-def _fpga(target) -> FPGATarget:
-    t = load_target(target)
-    if not isinstance(t, FPGATarget):
-        raise ConfigError(f"target {t.name!r} is a {t.kind}; the HLS estimate needs an FPGA "
-                          f"target (use roofline() for GPUs)")
-    return t
-
-
 def estimate(model_dims, widths, design, target) -> Estimate:
     """Estimate the ERT kernel for ``model_dims`` (ModelDims, an ERTModel/FixedERT or a
     mapping), ``widths`` (Widths, a QuantSpec, a mapping or None), ``design`` (HLSDesign, a
     mapping or None) on an FPGA ``target`` (name, path or Target)."""
     dims, w = ModelDims.of(model_dims), Widths.of(widths)
     design = HLSDesign.from_mapping(design)
-    t = _fpga(target)
+    t = fpga_target(target)
     t_max = max(tr for tr, _, _ in dims.cascades)
     if design.trees_in_parallel > t_max:
         raise ConfigError(f"HLS design: trees_in_parallel = {design.trees_in_parallel} is "
@@ -953,7 +614,7 @@ def estimate(model_dims, widths, design, target) -> Estimate:
     return Estimate(target=t.name, part=t.part, clock_mhz=clock, leaf_storage=storage,
                     dims=dims, widths=w, design=design, cycles=cycles, per_cascade=per,
                     memories=mems, resources=resources, resources_by_part=by_part,
-                    capacity=_capacity_of(t), operations=ops, ddr=ddr)
+                    capacity=capacity_of(t), operations=ops, ddr=ddr)
 
 
 # ----------------------------------------------------------------------------- GPU roofline

@@ -30,8 +30,8 @@ import yaml
 from .. import __version__
 from ..errors import ConfigError, ExportError
 from ..quantize.fixed_conv import FixedConv
-from .hls_ert import (MARKER, _c_init, _check_target, _Dumper, _int_type, _merge, _publish,
-                      _yaml_safe, check_project_args, render, template)
+from .hls_project import (MARKER, YamlDumper, c_init, check_project_args, check_target,
+                          int_type, merge, publish, render, template, yaml_safe)
 from .identifiers import c_comment, c_identifier, c_string_literal
 
 TENSORS_MAGIC = b"HWCTENS1"
@@ -162,23 +162,23 @@ class _Export:
     def types(self) -> dict[str, tuple[str, str]]:
         """Type name -> (C type, what it holds)."""
         spec, f = self.spec, self.fixed
-        types = {"input_t": (_int_type(spec.input_bits, True),
+        types = {"input_t": (int_type(spec.input_bits, True),
                              f"{spec.input_bits} bits: input activations, Q INPUT_FRAC"),
-                 "weight_t": (_int_type(spec.weight_bits, True),
+                 "weight_t": (int_type(spec.weight_bits, True),
                               f"{spec.weight_bits} bits: " + (
                                   "codewords / atoms, Q WEIGHT_FRAC" if self.structure ==
                                   "codebook" else "dense weights, Q WEIGHT_FRAC"))}
         if self.structure == "codebook":
-            types["rep_index_t"] = (_int_type(_bits_unsigned(f.k), False),
+            types["rep_index_t"] = (int_type(_bits_unsigned(f.k), False),
                                     "index of a representative (Gamma)")
-            types["response_t"] = (_int_type(spec.response_bits, True),
+            types["response_t"] = (int_type(spec.response_bits, True),
                                    f"{spec.response_bits} bits: responses, Q RESPONSE_FRAC")
             if f.method == "dl":
-                types["lam_t"] = (_int_type(spec.lam_bits, True),
+                types["lam_t"] = (int_type(spec.lam_bits, True),
                                   f"{spec.lam_bits} bits: Lambda coefficients, Q LAM_FRAC")
-                types["lam_index_t"] = (_int_type(_bits_unsigned(f.dict_size), False),
+                types["lam_index_t"] = (int_type(_bits_unsigned(f.dict_size), False),
                                         "index of an atom (Lambda's rows)")
-        types["output_t"] = (_int_type(spec.out_bits, True),
+        types["output_t"] = (int_type(spec.out_bits, True),
                              f"{spec.out_bits} bits: outputs, Q OUT_FRAC")
         return types
 
@@ -298,7 +298,7 @@ def _typedefs(e: _Export) -> str:
 
 
 def _array(ctype: str, decl: str, values: np.ndarray, doc: str) -> str:
-    return f"\n// {doc}\nstatic const {ctype} {decl} = {_c_init(np.asarray(values))};\n"
+    return f"\n// {doc}\nstatic const {ctype} {decl} = {c_init(np.asarray(values))};\n"
 
 
 def _data(e: _Export) -> str:
@@ -489,8 +489,8 @@ def _config(e: _Export, extra_config: dict | None) -> str:
         "testbench": {"inputs": int(e.inputs.shape[0]), "steps_default": list(DEFAULT_STEPS)},
     }
     if extra_config:
-        config = _merge(config, _yaml_safe(extra_config, ""))
-    return yaml.dump(config, Dumper=_Dumper, sort_keys=False, allow_unicode=True, width=100)
+        config = merge(config, yaml_safe(extra_config, ""))
+    return yaml.dump(config, Dumper=YamlDumper, sort_keys=False, allow_unicode=True, width=100)
 
 
 def _render_files(e: _Export, extra_config: dict | None) -> dict:
@@ -566,7 +566,7 @@ def export_conv_hls(fixed: FixedConv, out_dir: str | os.PathLike, *, input_size,
     if out.name in ("", ".", ".."):
         raise ConfigError(f"out_dir {str(out_dir)!r} must name a folder")
     out = out.parent.resolve() / out.name
-    _check_target(out)
+    check_target(out)
     inputs = default_tb_inputs(fixed, (h, w)) if tb_inputs is None else np.asarray(tb_inputs)
     bits = fixed.spec.input_bits
     if inputs.dtype.kind not in "iu" or inputs.ndim != 4 or inputs.shape[0] < 1 \
@@ -584,5 +584,5 @@ def export_conv_hls(fixed: FixedConv, out_dir: str | os.PathLike, *, input_size,
                           f"expected=, got {got}")
     export = _Export(fixed, kernel_identifier(name), name, structure, (h, w), part,
                      float(clock_mhz), inputs, expected, dense)
-    _publish(out, _render_files(export, extra_config))
+    publish(out, _render_files(export, extra_config))
     return out

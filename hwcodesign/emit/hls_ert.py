@@ -9,28 +9,14 @@ placeholders, no template engine) and writes, atomically::
     <out>/tb_data/faces.bin, expected.bin (and leaves.bin for leaf_storage 'ddr')
     <out>/build.tcl, README.md, hwcodesign.yaml, .hwcodesign-export (the marker)
 
-The binary layouts of ``tb_data/`` are written and read by :func:`write_faces`,
-:func:`write_landmarks` / :func:`read_landmarks` and :func:`write_leaves` (all little-endian):
-
-- ``faces.bin``: ``b"HWCFACE1"``, u32 n_images, u32 n_faces, then per image u32 width, u32
-  height, u32 n_boxes, n_boxes x 4 i32 (left, top, right, bottom), width*height u8 pixels.
-- ``expected.bin`` / ``output.bin``: ``b"HWCLMRK1"``, u32 n_faces, u32 n_values (2N), then
-  n_faces x n_values i32 (x0, y0, x1, y1, ... Q out_frac).
-- ``leaves.bin``: ``b"HWCLEAF1"``, u32 bytes per value (1, 2 or 4), u32 count, then count
-  signed values: every cascade's leaves in order, leaf-major (leaf l of every tree, then leaf
-  l + 1), tree, coordinate.  Leaf-major puts the rows that one cascade reads in fewer memory
-  pages than tree-major (each tree's leaf rows side by side) would: on dlib's 68-point model
-  and the shared faces, a cascade's 500 rows touch 342 4-KiB pages on average instead of 449.
+The binary files of ``tb_data/`` are :mod:`.tb_data`'s; what every HLS export shares
+(templates, C text, argument checks, the atomic write) is :mod:`.hls_project`'s.
 """
 
 from __future__ import annotations
 
-import math
 import os
 import re
-import shutil
-import struct
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -40,17 +26,14 @@ import yaml
 from .. import __version__
 from ..errors import ConfigError, ExportError
 from ..quantize.fixed_ert import FixedERT
-from ..resources import bundled
+from .hls_project import (MARKER, YamlDumper, c_init, check_project_args, check_target,
+                          int_type, merge, publish, render, template, yaml_safe)
 from .identifiers import c_comment, c_identifier, c_string_literal
+from .tb_data import (check_faces, default_tb_faces, leaf_bytes, padded_cascade, padded_trees,
+                      write_faces, write_landmarks, write_leaves)
 
 LEAF_STORAGES = ("bram", "uram", "ddr")
-#: File that marks a folder as a hwcodesign export (an export may be replaced, nothing else).
-MARKER = ".hwcodesign-export"
-FACES_MAGIC, LANDMARKS_MAGIC, LEAVES_MAGIC = b"HWCFACE1", b"HWCLMRK1", b"HWCLEAF1"
 DEFAULT_STEPS = ("csim", "csynth")
-_PART = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$")
-_PLACEHOLDER = re.compile(r"\{\{\s*([A-Za-z_][A-Za-z0-9_]*)\s*\}\}")
-_INT32 = (-(1 << 31), (1 << 31) - 1)
 #: Names the generated kernel, testbench and C driver define beside the top function: a top
 #: function of one of these names would clash with them (c_identifier appends ``_id``).
 KERNEL_NAMES = frozenset("""
@@ -62,182 +45,7 @@ KERNEL_NAMES = frozenset("""
 
 
 # ---------------------------------------------------------------------------------------------
-# templates
-
-
-def render(text: str, values: dict, source: str = "template") -> str:
-    """Replace every ``{{key}}`` of ``text`` by ``values[key]`` in one pass (a value is never
-    scanned again, so user text cannot inject placeholders); a key without a value is an
-    ExportError."""
-    missing = []
-
-    def sub(match: re.Match) -> str:
-        key = match.group(1)
-        if key not in values:
-            missing.append(key)
-            return match.group(0)
-        return str(values[key])
-
-    out = _PLACEHOLDER.sub(sub, text)
-    if missing:
-        raise ExportError(f"{source}: no value for placeholder(s) "
-                          + ", ".join(sorted(set(missing))))
-    return out
-
-
-def template(relative: str) -> str:
-    """The text of a bundled template, e.g. ``"ert/kernel.cpp.tmpl"``."""
-    path = bundled("hls_kernels") / relative
-    try:
-        return path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ExportError(f"HLS template {path} cannot be read ({exc.strerror}); is the "
-                          "package installed with its hls_kernels data?") from None
-
-
-# ---------------------------------------------------------------------------------------------
-# tb_data binary files
-
-
-def write_faces(faces: list[tuple[np.ndarray, np.ndarray]]) -> bytes:
-    """``faces.bin`` for a list of (uint8 (H, W) image, (B, 4) int boxes)."""
-    parts = [FACES_MAGIC, struct.pack("<II", len(faces), sum(len(b) for _, b in faces))]
-    for image, boxes in faces:
-        h, w = image.shape
-        parts.append(struct.pack("<III", w, h, len(boxes)))
-        parts.append(np.ascontiguousarray(boxes, dtype="<i4").tobytes())
-        parts.append(np.ascontiguousarray(image, dtype=np.uint8).tobytes())
-    return b"".join(parts)
-
-
-def write_landmarks(landmarks: np.ndarray) -> bytes:
-    """``expected.bin`` for (F, N, 2) int32 landmarks."""
-    lm = np.asarray(landmarks)
-    f = lm.shape[0]
-    flat = lm.reshape(f, -1)
-    return (LANDMARKS_MAGIC + struct.pack("<II", f, flat.shape[1])
-            + np.ascontiguousarray(flat, dtype="<i4").tobytes())
-
-
-def read_landmarks(path: str | os.PathLike, n_landmarks: int | None = None) -> np.ndarray:
-    """(F, N, 2) int32 landmarks from an ``expected.bin`` / ``output.bin`` file."""
-    p = Path(path)
-    data = p.read_bytes()
-    if len(data) < 16 or data[:8] != LANDMARKS_MAGIC:
-        raise ExportError(f"{p}: not a hwcodesign landmark file")
-    f, n_values = struct.unpack_from("<II", data, 8)
-    if n_values % 2 or len(data) != 16 + 4 * f * n_values:
-        raise ExportError(f"{p}: truncated or inconsistent ({f} faces x {n_values} values)")
-    if n_landmarks is not None and n_values != 2 * n_landmarks:
-        raise ExportError(f"{p}: holds {n_values // 2} landmarks per face, expected "
-                          f"{n_landmarks}")
-    return np.frombuffer(data, dtype="<i4", offset=16).astype(np.int32).reshape(f, -1, 2)
-
-
-def leaf_bytes(leaf_bits: int) -> int:
-    """Bytes of the container of one leaf value (in leaves.bin and on the DDR port)."""
-    return 1 if leaf_bits <= 8 else 2 if leaf_bits <= 16 else 4
-
-
-def padded_trees(n_trees: int, trees_in_parallel: int) -> int:
-    """Trees of a cascade in the kernel: rounded up to a multiple of ``trees_in_parallel`` (the
-    padding trees have zero leaves, which change nothing)."""
-    return -(-n_trees // trees_in_parallel) * trees_in_parallel
-
-
-def _padded(cas, factor: int):
-    """(split_idx, thresh_q, leaves_q, leaf_exp or None) of a cascade padded with zero-leaf
-    trees."""
-    extra = padded_trees(cas.n_trees, factor) - cas.n_trees
-    if not extra:
-        return cas.split_idx, cas.thresh_q, cas.leaves_q, cas.leaf_exp
-    pad = lambda a: np.concatenate([a, np.zeros((extra,) + a.shape[1:], a.dtype)])  # noqa: E731
-    return (pad(cas.split_idx), pad(cas.thresh_q), pad(cas.leaves_q),
-            None if cas.leaf_exp is None else pad(cas.leaf_exp))
-
-
-def leaf_table(fixed: FixedERT, trees_in_parallel: int = 1) -> np.ndarray:
-    """Every cascade's leaves (padded to ``trees_in_parallel``) as one flat int64 array:
-    cascade, leaf, tree, coordinate (leaf-major; the kernel reads the row of tree t's leaf l of
-    a cascade at ``C<c>_LEAF_OFFSET + (l * TREES + t) * 2N``)."""
-    return np.concatenate([_padded(c, trees_in_parallel)[2].transpose(1, 0, 2).reshape(-1)
-                           for c in fixed.cascades]).astype(np.int64)
-
-
-def write_leaves(fixed: FixedERT, trees_in_parallel: int = 1) -> bytes:
-    """``leaves.bin``: the leaf table a 'ddr' kernel reads through its ``leaves`` port."""
-    size = leaf_bytes(fixed.spec.leaf_bits)
-    table = leaf_table(fixed, trees_in_parallel)
-    return (LEAVES_MAGIC + struct.pack("<II", size, len(table))
-            + table.astype(f"<i{size}").tobytes())
-
-
-def read_leaves(path: str | os.PathLike) -> np.ndarray:
-    """The int64 leaf table of a ``leaves.bin`` file."""
-    p = Path(path)
-    data = p.read_bytes()
-    if len(data) < 16 or data[:8] != LEAVES_MAGIC:
-        raise ExportError(f"{p}: not a hwcodesign leaf table")
-    size, count = struct.unpack_from("<II", data, 8)
-    if size not in (1, 2, 4) or len(data) != 16 + size * count:
-        raise ExportError(f"{p}: truncated or inconsistent leaf table")
-    return np.frombuffer(data, dtype=f"<i{size}", offset=16).astype(np.int64)
-
-
-def default_tb_faces(seed: int = 2024) -> list[tuple[np.ndarray, np.ndarray]]:
-    """A small deterministic testbench set: random images with boxes inside, partly and wholly
-    outside the image, huge and degenerate, and 1x1 and 2x2 images."""
-    rng = np.random.default_rng(seed)
-    big = rng.integers(0, 256, (40, 56), dtype=np.uint8)
-    return [
-        (big, np.array([[8, 6, 40, 34], [-12, -9, 20, 25], [30, 20, 75, 60],
-                        [100, 90, 140, 150], [-3000, -2000, 4000, 5000]], np.int64)),
-        (rng.integers(0, 256, (1, 1), dtype=np.uint8), np.array([[0, 0, 0, 0], [-1, -1, 1, 1]])),
-        (rng.integers(0, 256, (2, 2), dtype=np.uint8), np.array([[0, 0, 1, 1], [-3, 0, 5, 2]])),
-    ]
-
-
-def _check_faces(tb_faces) -> list[tuple[np.ndarray, np.ndarray]]:
-    if not isinstance(tb_faces, (list, tuple)):
-        raise ExportError("tb_faces must be a list of (uint8 grey image, boxes) pairs, got "
-                          f"{type(tb_faces).__name__}")
-    out = []
-    for i, item in enumerate(tb_faces):
-        try:
-            image, boxes = item
-        except (TypeError, ValueError):
-            raise ExportError(f"tb_faces[{i}] must be an (image, boxes) pair") from None
-        image = np.asarray(image)
-        if image.dtype != np.uint8 or image.ndim != 2:
-            raise ExportError(f"tb_faces[{i}]: the image must be uint8 grey (H, W), got "
-                              f"{image.dtype} {image.shape}")
-        if max(image.shape) > _INT32[1]:
-            raise ExportError(f"tb_faces[{i}]: the image is too large for int width/height")
-        b = np.asarray(boxes)
-        if b.size == 0:
-            b = np.zeros((0, 4), np.int64)
-        if b.dtype.kind not in "iu" or b.ndim not in (1, 2) or b.shape[-1] != 4:
-            raise ExportError(f"tb_faces[{i}]: boxes must be integers (left, top, right, "
-                              f"bottom), one box or (B, 4), got {b.dtype} {b.shape}")
-        b = b.reshape(-1, 4)
-        if b.size and (int(b.min()) < _INT32[0] or int(b.max()) > _INT32[1]):
-            raise ExportError(f"tb_faces[{i}]: box coordinates must fit int32 (the kernel's "
-                              "int arguments)")
-        out.append((image, b.astype(np.int64)))
-    if not sum(len(b) for _, b in out):
-        raise ExportError("tb_faces holds no face: the testbench needs at least one box")
-    return out
-
-
-# ---------------------------------------------------------------------------------------------
 # C text
-
-
-def _int_type(bits: int, signed: bool) -> str:
-    for width in (8, 16, 32, 64):
-        if bits <= width:
-            return f"{'' if signed else 'u'}int{width}_t"
-    raise ExportError(f"no standard integer type holds {bits} bits")
 
 
 def _bits_signed(values: np.ndarray) -> int:
@@ -246,22 +54,6 @@ def _bits_signed(values: np.ndarray) -> int:
         return 1
     lo, hi = int(values.min()), int(values.max())
     return max(1, max(hi.bit_length(), (-lo - 1).bit_length() if lo < 0 else 0) + 1)
-
-
-def _c_init(a: np.ndarray, per_line: int | None = None, level: int = 1) -> str:
-    """A brace initializer of an integer array of any rank (nested braces, wrapped lines)."""
-    if per_line is None:
-        widest = max((len(str(v)) for v in (a.min(), a.max())), default=1) if a.size else 1
-        per_line = max(4, min(16, 90 // (widest + 2)))
-    pad = "    " * level
-    if a.ndim == 1:
-        values = [str(v) for v in a.tolist()]
-        if len(values) <= per_line:
-            return "{" + ", ".join(values) + "}"
-        lines = [", ".join(values[i:i + per_line]) for i in range(0, len(values), per_line)]
-        return "{\n" + pad + (",\n" + pad).join(lines) + "\n" + "    " * (level - 1) + "}"
-    inner = [_c_init(sub, per_line, level + 1) for sub in a]
-    return ("{\n" + pad + (",\n" + pad).join(inner) + "\n" + "    " * (level - 1) + "}")
 
 
 def _banner(prefix: str, title: str, model_text: str) -> str:
@@ -341,7 +133,7 @@ def _typedefs(types: dict, ap_types: bool, method: str | None = None) -> str:
         if ap_types:
             ctype = f"ap_{'' if signed else 'u'}int<{bits}>"
         else:
-            ctype = _int_type(bits, signed)
+            ctype = int_type(bits, signed)
         lines.append(f"typedef {ctype} {name};{' ' * max(1, 30 - len(ctype) - len(name))}"
                      f"// {bits} bits: {docs[name]}")
     return "\n".join(lines)
@@ -349,19 +141,6 @@ def _typedefs(types: dict, ap_types: bool, method: str | None = None) -> str:
 
 # ---------------------------------------------------------------------------------------------
 # the export
-
-
-def check_project_args(part, clock_mhz, extra_config) -> None:
-    """ConfigError unless ``part`` is a plain FPGA part name, ``clock_mhz`` a frequency in
-    (0, 2000] and ``extra_config`` a mapping or None (the arguments every HLS export takes)."""
-    if not isinstance(part, str) or not _PART.match(part):
-        raise ConfigError(f"part must be an FPGA part name of letters, digits, '_', '.', '-' "
-                          f"(e.g. xczu9eg-ffvb1156-2-e), got {part!r}")
-    if (isinstance(clock_mhz, bool) or not isinstance(clock_mhz, (int, float, np.number))
-            or not math.isfinite(float(clock_mhz)) or not 0 < float(clock_mhz) <= 2000):
-        raise ConfigError(f"clock_mhz must be a frequency in (0, 2000] MHz, got {clock_mhz!r}")
-    if extra_config is not None and not isinstance(extra_config, dict):
-        raise ConfigError(f"extra_config must be a mapping, got {type(extra_config).__name__}")
 
 
 def _check_args(fixed, name, trees_in_parallel, leaf_storage, ap_types, part, clock_mhz,
@@ -404,49 +183,13 @@ def _check_args(fixed, name, trees_in_parallel, leaf_storage, ap_types, part, cl
                               "arithmetic shifts) need it in 0..63")
 
 
-def _yaml_safe(value, where: str):
-    """extra_config as plain YAML types (numpy scalars and arrays, tuples converted)."""
-    if isinstance(value, dict):
-        out = {}
-        for k, v in value.items():
-            if not isinstance(k, str):
-                raise ExportError(f"extra_config{where}: keys must be strings, got {k!r}")
-            out[k] = _yaml_safe(v, f"{where}.{k}")
-        return out
-    if isinstance(value, (list, tuple)):
-        return [_yaml_safe(v, f"{where}[{i}]") for i, v in enumerate(value)]
-    if isinstance(value, np.ndarray):
-        return _yaml_safe(value.tolist(), where)
-    if isinstance(value, np.generic):
-        return value.item()
-    if value is None or isinstance(value, (bool, int, float, str)):
-        return value
-    raise ExportError(f"extra_config{where}: {type(value).__name__} cannot be written to YAML")
-
-
-def _merge(base: dict, extra: dict, where: str = "") -> dict:
-    """``extra`` merged into ``base``: new keys are added, mappings merged recursively; a value
-    that would replace one the exporter wrote is an error (the export's facts are not
-    overridden silently)."""
-    out = dict(base)
-    for key, value in extra.items():
-        if key not in out:
-            out[key] = value
-        elif isinstance(out[key], dict) and isinstance(value, dict):
-            out[key] = _merge(out[key], value, f"{where}{key}.")
-        elif out[key] != value:
-            raise ExportError(f"extra_config: {where}{key} = {value!r} would replace the "
-                              f"exported value {out[key]!r}")
-    return out
-
-
 def _data_block(head: str, lines: list[str], arrays: list[tuple]) -> str:
     """A cascade's section of the data header: its constants, then its arrays with comments."""
     text = head + "\n".join(lines) + "\n"
     for ctype, decl, values, doc in arrays:
         if doc:
             text += f"// {doc}\n"
-        text += f"static const {ctype} {decl} = {_c_init(np.asarray(values))};\n"
+        text += f"static const {ctype} {decl} = {c_init(np.asarray(values))};\n"
     return text
 
 
@@ -469,7 +212,7 @@ def _cascade_data(i: int, cas, spec, ddr: bool, offset: int, factor: int) -> str
     if cas.codebook is not None:
         return _codebook_cascade_data(i, cas, factor)
     n2 = cas.leaves_q.shape[2]
-    split_idx, thresh_q, leaves_q, leaf_exp = _padded(cas, factor)
+    split_idx, thresh_q, leaves_q, leaf_exp = padded_cascade(cas, factor)
     padded = len(split_idx)
     head = (f"\n// ---- cascade {i}: {cas.n_trees} trees of depth {cas.depth}, "
             f"{cas.feature_pool_size} feature-pool pixels; leaves Q{cas.leaf_frac}, "
@@ -832,8 +575,8 @@ def _data(e: _Export) -> str:
         **e.common(), "banner": e.banner("//", f"{e.ident}_data.h: model constants"),
         "leaf_note": ("leaves (the leaves are in tb_data/leaves.bin: leaf_storage 'ddr')"
                       if e.ddr else "leaves"),
-        "mean": _c_init(e.fixed.mean_q.reshape(-1)),
-        "fq_x": _c_init(e.fixed.fq[:, 0]), "fq_y": _c_init(e.fixed.fq[:, 1]),
+        "mean": c_init(e.fixed.mean_q.reshape(-1)),
+        "fq_x": c_init(e.fixed.fq[:, 0]), "fq_y": c_init(e.fixed.fq[:, 1]),
         "cascades": cascades,
     }, "data.h.tmpl")
 
@@ -966,8 +709,8 @@ def _readme(e: _Export) -> str:
                           "  leaf-major: leaf 0 of every tree (padded with zero-leaf trees to a "
                           "multiple of trees_in_parallel),\n  then leaf 1, ..., each 2N "
                           "coordinates (x0, y0, ...); tree t's leaf l of cascade c starts at\n"
-                          "  `C<c>_LEAF_OFFSET + (l * TREES + t) * 2N`, so that the rows one cascade "
-                          "reads lie in fewer memory pages"
+                          "  `C<c>_LEAF_OFFSET + (l * TREES + t) * 2N`, so that the rows one "
+                          "cascade reads lie in fewer memory pages"
                           + (" (with per-leaf scales these are the mantissas; their shifts "
                              "`C<c>_LEAF_EXP` are on chip, in the data header)"
                              if _has_exps(e.fixed) else "") + ".\n" if e.ddr else ""),
@@ -1008,7 +751,7 @@ def _config(e: _Export, extra_config: dict | None) -> str:
             "trees_in_parallel": e.factor,
             "leaf_storage": e.storage,
             "ap_types": e.ap_types,
-            "types": {k: (f"ap_{'' if s else 'u'}int<{b}>" if e.ap_types else _int_type(b, s))
+            "types": {k: (f"ap_{'' if s else 'u'}int<{b}>" if e.ap_types else int_type(b, s))
                       for k, (b, s) in e.types.items()},
             "leaf_port_bytes_per_value": leaf_bytes(spec.leaf_bits) if e.ddr else None,
         },
@@ -1021,8 +764,8 @@ def _config(e: _Export, extra_config: dict | None) -> str:
                       "steps_default": list(DEFAULT_STEPS)},
     }
     if extra_config:
-        config = _merge(config, _yaml_safe(extra_config, ""))
-    return yaml.dump(config, Dumper=_Dumper, sort_keys=False, allow_unicode=True, width=100)
+        config = merge(config, yaml_safe(extra_config, ""))
+    return yaml.dump(config, Dumper=YamlDumper, sort_keys=False, allow_unicode=True, width=100)
 
 
 def _render_files(e: _Export, extra_config: dict | None) -> dict:
@@ -1078,71 +821,11 @@ def _file_rows(ident: str, ddr: bool) -> str:
     return "\n".join(f"{path:<{width}}{what}" for path, what in rows)
 
 
-class _Dumper(yaml.SafeDumper):
-    """Block mappings, lists on one line."""
-
-
-_Dumper.add_representer(
-    list, lambda dumper, data: dumper.represent_sequence("tag:yaml.org,2002:seq", data,
-                                                         flow_style=True))
-
-
 def _arithmetic_text(doc: str) -> str:
     """The arithmetic part of the fixed_ert docstring, for the README."""
     text = doc.strip()
     start = text.find("Notation:")
     return text[start:] if start >= 0 else text
-
-
-def _check_target(out: Path) -> None:
-    if out.is_symlink():
-        raise ExportError(f"{out} is a symbolic link; give the export folder itself")
-    if out.exists():
-        if not out.is_dir():
-            raise ExportError(f"{out} exists and is not a folder; refusing to replace it")
-        if not (out / MARKER).is_file() and any(out.iterdir()):
-            raise ExportError(f"{out} exists and is not a hwcodesign export (no {MARKER}); "
-                              "refusing to overwrite it: remove it or choose another folder")
-
-
-def _publish(out: Path, files: dict) -> None:
-    """Write ``files`` into a temporary folder beside ``out`` and rename it into place; an
-    existing export (or empty folder) at ``out`` is replaced, nothing is left behind on error."""
-    parent = out.parent
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=parent))
-    except OSError as exc:
-        raise ExportError(f"cannot create the export folder beside {out}: {exc}") from None
-    old = None
-    try:
-        for rel, content in files.items():
-            path = tmp / rel
-            path.parent.mkdir(parents=True, exist_ok=True)
-            if isinstance(content, str):
-                path.write_text(content, encoding="utf-8", newline="\n")
-            else:
-                path.write_bytes(content)
-        _check_target(out)  # again: it may have changed while we were writing
-        if out.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=parent))
-            os.rmdir(old)
-            os.rename(out, old)
-        try:
-            os.rename(tmp, out)
-        except OSError:
-            if old is not None:
-                os.rename(old, out)
-                old = None
-            raise
-    except OSError as exc:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise ExportError(f"cannot write the HLS project {out}: {exc}") from None
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
 
 
 def kernel_identifier(name: str) -> str:
@@ -1183,8 +866,8 @@ def export_hls(fixed: FixedERT, out_dir: str | os.PathLike, *, name: str = "ert_
     if out.name in ("", ".", ".."):
         raise ConfigError(f"out_dir {str(out_dir)!r} must name a folder")
     out = out.parent.resolve() / out.name
-    _check_target(out)
-    faces = default_tb_faces() if tb_faces is None else _check_faces(tb_faces)
+    check_target(out)
+    faces = default_tb_faces() if tb_faces is None else check_faces(tb_faces)
     n_faces = sum(len(b) for _, b in faces)
     expected = np.asarray(expected) if expected is not None else None
     if expected is None or expected.shape != (n_faces, fixed.n_landmarks, 2) \
@@ -1195,6 +878,6 @@ def export_hls(fixed: FixedERT, out_dir: str | os.PathLike, *, name: str = "ert_
     export = _Export(fixed, kernel_identifier(name), name, int(trees_in_parallel), leaf_storage,
                      bool(ap_types), part, float(clock_mhz), faces, expected)
     files = _render_files(export, extra_config)
-    _publish(out, files)
+    publish(out, files)
     return out
 

@@ -113,15 +113,15 @@ def build_fixed(model, config: dict, train_samples, clock: _Clock | None = None)
 
 
 def hls_design(config: dict):
-    """The trial's :class:`~hwcodesign.cost.estimate.HLSDesign` (its ``hls.*`` values)."""
-    from ..cost.estimate import HLSDesign
+    """The trial's :class:`~hwcodesign.cost.HLSDesign` (its ``hls.*`` values)."""
+    from ..cost import HLSDesign
 
     return HLSDesign.from_mapping(section(config, "hls"))
 
 
 def ert_cost_metrics(fixed, design, target, counters=None) -> tuple[dict, object]:
     """Latency, resources, bytes and operation counts of ``fixed`` on ``target``."""
-    from ..cost.estimate import ModelDims, Widths, estimate
+    from ..cost import ModelDims, Widths, estimate
 
     est = estimate(ModelDims.of(fixed), Widths.of(fixed.spec), design, target)
     ops = est.operations

@@ -114,7 +114,7 @@ def _leaf_codebook_schema() -> dict:
 def _hls_schema() -> dict:
     from dataclasses import fields
 
-    from ..cost.estimate import HLSDesign
+    from ..cost import HLSDesign
 
     check = _option_check(lambda key, v: HLSDesign.from_mapping({key: v}))
     out = {}

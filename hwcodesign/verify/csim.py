@@ -235,7 +235,7 @@ def run_testbench(project_dir, *, binary=None, timeout_s: float = 600.0, **compi
     what it wrote and compare it with ``tb_data/expected.bin`` bit for bit.  A testbench that
     crashes or writes nothing is a VerifyError; a mismatch is reported in the result (see
     :meth:`CsimResult.check`)."""
-    from ..emit.hls_ert import read_landmarks
+    from ..emit.tb_data import read_landmarks
 
     root, config = _project(project_dir)
     exe = Path(binary) if binary else compile_testbench(root, **compile_args)
@@ -262,7 +262,7 @@ def build_library(project_dir, *, build_dir=None, opt_flags=("-O2",), ap_types_i
     """Compile the kernel and the C driver ``hwc_predict`` into ``lib<name>.so`` (in
     ``build_dir``, default ``<project>/gpp_build``) and return its path.  ``opt_flags`` replace
     ``-O2`` (e.g. ``("-O3", "-march=native")``)."""
-    from ..emit.hls_ert import render, template
+    from ..emit.hls_project import render, template
 
     root, config = _project(project_dir)
     name = config["identifier"]
@@ -287,7 +287,7 @@ class KernelLibrary:
     """The compiled kernel of an export, callable from Python (see :func:`build_library`)."""
 
     def __init__(self, project_dir, library=None, **build_args):
-        from ..emit.hls_ert import read_leaves
+        from ..emit.tb_data import read_leaves
 
         self.root, config = _project(project_dir)
         self.path = Path(library) if library else build_library(self.root, **build_args)

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..cost import load_target
-from ..cost.estimate import HLSDesign, ModelDims, Widths, estimate
+from ..cost import HLSDesign, ModelDims, Widths, estimate
 from ..emit.hls_ert import export_hls
 from ..errors import ConfigError, VerifyError
 from ..quantize import FixedERT, QuantSpec
@@ -39,7 +39,7 @@ def export_verified(fixed: FixedERT, out_dir: str | os.PathLike, *, target, desi
     are recorded for :func:`verify_project` to check when it is given none."""
     dims, widths = ModelDims.of(fixed), Widths.of(fixed.spec)
     est = estimate(dims, widths, design, target)
-    from ..emit.hls_ert import default_tb_faces
+    from ..emit.tb_data import default_tb_faces
 
     faces = default_tb_faces() if tb_faces is None else tb_faces
     counters = Counters()

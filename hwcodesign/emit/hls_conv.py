@@ -31,7 +31,8 @@ from .. import __version__
 from ..errors import ConfigError, ExportError
 from ..quantize.fixed_conv import FixedConv
 from .hls_project import (MARKER, YamlDumper, c_init, check_project_args, check_target,
-                          int_type, merge, publish, render, template, yaml_safe)
+                          clock_period_ns, clock_period_text, int_type, merge, publish,
+                          render, template, yaml_safe)
 from .identifiers import c_comment, c_identifier, c_string_literal
 
 TENSORS_MAGIC = b"HWCTENS1"
@@ -136,14 +137,6 @@ class _Export:
     @property
     def output_size(self) -> tuple[int, int]:
         return self.fixed.output_size(*self.input_size)
-
-    @property
-    def period_ns(self) -> float:
-        return 1000.0 / self.clock_mhz
-
-    @property
-    def period_text(self) -> str:
-        return f"{self.period_ns:.4f}".rstrip("0").rstrip(".")
 
     @property
     def macs(self) -> int:
@@ -373,7 +366,7 @@ def _testbench(e: _Export) -> str:
 def _build_tcl(e: _Export) -> str:
     return render(template("ert/build.tcl.tmpl"), {
         **e.common(), "banner": e.banner("#", "build.tcl: Vitis HLS build"),
-        "part": e.part, "clock_period_ns": e.period_text, "clock_mhz": f"{e.clock_mhz:g}",
+        "part": e.part, "clock_period_ns": clock_period_text(e.clock_mhz), "clock_mhz": f"{e.clock_mhz:g}",
         "default_steps": " ".join(DEFAULT_STEPS)}, "build.tcl.tmpl")
 
 
@@ -443,7 +436,7 @@ def _readme(e: _Export) -> str:
         "pad": f"{f.pad} (top, bottom, left, right)", "dilation": f"{f.dilation}",
         "in_h": h, "in_w": w, "out_h": ho, "out_w": wo, "emulator": emulator,
         "file_rows": _file_rows(e.ident), "default_steps": " ".join(DEFAULT_STEPS),
-        "part": e.part, "clock_mhz": f"{e.clock_mhz:g}", "clock_period_ns": e.period_text,
+        "part": e.part, "clock_mhz": f"{e.clock_mhz:g}", "clock_period_ns": clock_period_text(e.clock_mhz),
         "in_values": f.in_channels * h * w, "out_values": f.out_channels * ho * wo,
         "input_frac": spec.input_frac, "input_bits": spec.input_bits,
         "out_frac": spec.out_frac, "out_bits": spec.out_bits, "design_text": design,
@@ -485,7 +478,7 @@ def _config(e: _Export, extra_config: dict | None) -> str:
                    "types": {k: v[0] for k, v in e.types().items()}},
         "macs_per_input": e.macs,
         "target": {"part": e.part, "clock_mhz": e.clock_mhz,
-                   "clock_period_ns": round(e.period_ns, 6)},
+                   "clock_period_ns": round(clock_period_ns(e.clock_mhz), 6)},
         "testbench": {"inputs": int(e.inputs.shape[0]), "steps_default": list(DEFAULT_STEPS)},
     }
     if extra_config:

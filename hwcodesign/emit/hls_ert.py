@@ -27,7 +27,8 @@ from .. import __version__
 from ..errors import ConfigError, ExportError
 from ..quantize.fixed_ert import FixedERT
 from .hls_project import (MARKER, YamlDumper, c_init, check_project_args, check_target,
-                          int_type, merge, publish, render, template, yaml_safe)
+                          clock_period_ns, clock_period_text, int_type, merge, publish,
+                          render, template, yaml_safe)
 from .identifiers import c_comment, c_identifier, c_string_literal
 from .tb_data import (check_faces, default_tb_faces, leaf_bytes, padded_cascade, padded_trees,
                       write_faces, write_landmarks, write_leaves)
@@ -485,14 +486,6 @@ class _Export:
         return f"{self.ident}_model"
 
     @property
-    def period_ns(self) -> float:
-        return 1000.0 / self.clock_mhz
-
-    @property
-    def period_text(self) -> str:
-        return f"{self.period_ns:.4f}".rstrip("0").rstrip(".")
-
-    @property
     def offsets(self) -> list[int]:
         """First leaf of each cascade in the flat (padded) leaf table, and the total."""
         sizes = [padded_trees(c.n_trees, self.factor) * c.leaves_q[0].size
@@ -656,7 +649,7 @@ def _testbench(e: _Export) -> str:
 def _build_tcl(e: _Export) -> str:
     return render(template("ert/build.tcl.tmpl"), {
         **e.common(), "banner": e.banner("#", "build.tcl: Vitis HLS build"),
-        "part": e.part, "clock_period_ns": e.period_text, "clock_mhz": f"{e.clock_mhz:g}",
+        "part": e.part, "clock_period_ns": clock_period_text(e.clock_mhz), "clock_mhz": f"{e.clock_mhz:g}",
         "default_steps": " ".join(DEFAULT_STEPS),
     }, "build.tcl.tmpl")
 
@@ -684,7 +677,7 @@ def _readme(e: _Export) -> str:
         "model_text": f"the model \"{readme_name}\"" if e.name else "an unnamed model",
         "n_landmarks": n, "n_cascades": fixed.n_cascades, "n_values": f"2 * {n}",
         "default_steps": " ".join(DEFAULT_STEPS), "part": e.part,
-        "clock_mhz": f"{e.clock_mhz:g}", "clock_period_ns": e.period_text,
+        "clock_mhz": f"{e.clock_mhz:g}", "clock_period_ns": clock_period_text(e.clock_mhz),
         "ap_include_flag": "-isystem <hls4ml>/templates/vivado/ap_types " if e.ap_types else "",
         "leaves_signature": ",\n    const leaf_t *leaves" if e.ddr else "",
         "file_rows": _file_rows(e.ident, e.ddr),
@@ -758,7 +751,7 @@ def _config(e: _Export, extra_config: dict | None) -> str:
         "target": {
             "part": e.part,
             "clock_mhz": e.clock_mhz,
-            "clock_period_ns": round(e.period_ns, 6),
+            "clock_period_ns": round(clock_period_ns(e.clock_mhz), 6),
         },
         "testbench": {"images": len(e.faces), "faces": int(e.expected.shape[0]),
                       "steps_default": list(DEFAULT_STEPS)},

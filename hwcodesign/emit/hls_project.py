@@ -92,6 +92,17 @@ def check_project_args(part, clock_mhz, extra_config) -> None:
         raise ConfigError(f"extra_config must be a mapping, got {type(extra_config).__name__}")
 
 
+def clock_period_ns(clock_mhz: float) -> float:
+    """The clock period in ns of a ``clock_mhz`` kernel clock."""
+    return 1000.0 / clock_mhz
+
+
+def clock_period_text(clock_mhz: float) -> str:
+    """The period as build.tcl's ``create_clock -period`` and the README write it: ns to four
+    decimals, trailing zeros dropped (300 MHz -> ``3.3333``, 250 MHz -> ``4``)."""
+    return f"{clock_period_ns(clock_mhz):.4f}".rstrip("0").rstrip(".")
+
+
 def yaml_safe(value, where: str):
     """extra_config as plain YAML types (numpy scalars and arrays, tuples converted)."""
     if isinstance(value, dict):

@@ -339,8 +339,12 @@ def cmd_export_onnx(args) -> int:
     print(f"MACs: graph {res.graph_macs:,} = PyTorch {res.torch_macs:,} x batch {args.batch}")
     print(f"onnxruntime vs PyTorch (float): relative error {res.float_error:.3g}")
     if res.int8_error is not None:
-        print(f"onnxruntime int8 vs PyTorch float on the calibration samples: relative error "
-              f"{res.int8_error:.4g}")
+        from .verify.onnx_check import cpu_int8_support
+
+        print(f"int8 (QDQ semantics, as TensorRT runs it) vs PyTorch float on the calibration "
+              f"samples: relative error {res.int8_error:.4g}")
+        print(f"onnxruntime's fused int8 CPU kernels vs PyTorch float: relative error "
+              f"{res.int8_fused_error:.4g} (this machine: {cpu_int8_support()})")
     print(f"ONNX model -> {res.path}  (hwcodesign verify {res.path})")
     return 0
 

@@ -23,8 +23,8 @@ from hwcodesign.emit.onnx_cnn import (ModelRecipe, accelerate_layers,  # noqa: E
                                       build_cnn_model, export_cnn_onnx, read_metadata)
 from hwcodesign.errors import (ConfigError, DatasetError, ExportError,  # noqa: E402
                                ModelFormatError)
-from hwcodesign.verify.onnx_check import (compare_with_torch, relative_error,  # noqa: E402
-                                          run_onnxruntime, verify_onnx)
+from hwcodesign.verify.onnx_check import (compare_with_torch, cpu_int8_support,  # noqa: E402
+                                          relative_error, run_onnxruntime, verify_onnx)
 
 @pytest.fixture(autouse=True, scope="module")
 def _one_torch_thread():
@@ -249,8 +249,22 @@ def test_int8_qdq_is_symmetric_per_channel_and_close(tmp_path):
             zp = onnx.numpy_helper.to_array(inits[node.input[2]])
             assert zp.dtype == np.int8 and not zp.any()
     assert read_metadata(q)["accelerated_layers"] == ["fire3.expand3x3"]
-    err = compare_with_torch(q, model, calib)
-    assert 0 < err < 0.1  # measured 0.03 on this seed; reported by export/verify
+    # The claim is about the QDQ semantics TensorRT implements: onnxruntime without graph
+    # optimizations runs each Q/DQ operator as the ONNX spec defines it, which the spec's own
+    # reference implementation confirms; int8 steps then cost 0.69 % of the output range here.
+    qdq = run_onnxruntime(q, calib, optimize=False)
+    from onnx import version_converter
+    from onnx.reference import ReferenceEvaluator
+
+    spec_model = ReferenceEvaluator(version_converter.convert_version(q, 21))  # DQ needs 19+
+    spec_out = np.concatenate([spec_model.run(None, {"input": calib[i:i + 1]})[0]
+                               for i in range(len(calib))])
+    assert relative_error(qdq, [spec_out]) <= 1e-5  # measured 1.0e-7
+    err = compare_with_torch(q, model, calib, optimize=False)
+    assert 0 < err <= 0.015  # measured 0.0069
+    # onnxruntime's fused int8 CPU kernels are reported, not bounded: on x86 without VNNI
+    # their 16-bit pair sums saturate (0.166 measured on such a CPU)
+    assert np.isfinite(compare_with_torch(q, model, calib))
 
     # an asymmetric model is not in TensorRT's form and is rejected
     from onnxruntime.quantization import QuantFormat, QuantType, quantize_static
@@ -322,10 +336,13 @@ def test_cli_int8_export_and_verify(tmp_path, capsys):
     assert main(["export", "onnx", "mtcnn-pnet", "--target", "jetson-orin-nano", "--out",
                  str(out), "--accelerate", "conv3=2", "--input-shape", "3,24,24", "--int8",
                  "--calib", str(calib)]) == 0
-    assert "int8 vs PyTorch float" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert "int8 (QDQ semantics, as TensorRT runs it) vs PyTorch float" in text
+    assert "onnxruntime's fused int8 CPU kernels vs PyTorch float" in text
     assert main(["verify", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "PASS  onnxruntime vs PyTorch (int8)" in text and "(int8)" in text
+    assert "PASS  onnxruntime vs PyTorch (int8)" in text and "QDQ semantics" in text
+    assert "onnxruntime fused int8 kernels" in text and cpu_int8_support() in text
     assert "PASS  cost = counts" in text
 
 

@@ -12,8 +12,15 @@ MAC count per layer and the measured errors.
   count recorded at export (:func:`hwcodesign.cnn.stagewise.model_macs`), layer by layer;
 - **onnxruntime vs PyTorch**: when the export recorded a recipe, the reference is rebuilt
   and both run on seeded inputs: relative error ``max |ort - torch| / max |torch|`` at most
-  :data:`FLOAT_TOLERANCE` for float graphs; for int8 graphs the error is reported (and the
-  check fails only on non-finite outputs);
+  :data:`FLOAT_TOLERANCE` for float graphs.  An int8 graph is run twice: with onnxruntime's
+  graph optimizations off, which executes every QuantizeLinear/DequantizeLinear pair as the
+  ONNX operators define them (the semantics TensorRT implements for explicit quantization),
+  and with them on, where onnxruntime fuses the pairs into its own int8 CPU kernels
+  (``QLinearConv``).  On x86 CPUs without VNNI those kernels multiply u8 x s8 pairs into
+  16-bit sums that can saturate (onnxruntime documents ``reduce_range`` for such CPUs), so
+  their error says something about this CPU, not about the model a Jetson runs.  Both are
+  reported (int8 has no tolerance: the check fails only on non-finite outputs), the fused row
+  with the CPU's int8 support named (:func:`cpu_int8_support`);
 - **MACs** / **latency**: graph MACs and the roofline time within ``--mac-budget`` /
   ``--latency-budget-ms``.
 
@@ -32,8 +39,9 @@ import numpy as np
 from ..errors import ConfigError, ModelFormatError, VerifyError
 from .project import Check, VerifyReport
 
-__all__ = ["FLOAT_TOLERANCE", "OnnxVerifyResult", "relative_error", "run_onnxruntime",
-           "compare_with_torch", "export_onnx_verified", "verify_onnx", "reference_inputs"]
+__all__ = ["FLOAT_TOLERANCE", "OnnxVerifyResult", "relative_error",
+           "run_onnxruntime", "compare_with_torch", "cpu_int8_support", "export_onnx_verified",
+           "verify_onnx", "reference_inputs"]
 
 #: Largest relative error of a float graph against PyTorch (the issue's 1e-4).
 FLOAT_TOLERANCE = 1e-4
@@ -48,13 +56,18 @@ def relative_error(got, want) -> float:
     return num / den if den > 0 else num
 
 
-def run_onnxruntime(proto, x: np.ndarray, *, threads: int | None = 1) -> list[np.ndarray]:
+def run_onnxruntime(proto, x: np.ndarray, *, threads: int | None = 1,
+                    optimize: bool = True) -> list[np.ndarray]:
     """Outputs of ``proto`` on ``x`` with onnxruntime's CPU provider (batches of the graph's
-    batch size); one thread by default -- a correctness check, not a benchmark."""
+    batch size); one thread by default -- a correctness check, not a benchmark.  With
+    ``optimize=False`` no graph optimization runs: QDQ pairs execute as the ONNX operators
+    define them instead of being fused into onnxruntime's int8 kernels."""
     import onnxruntime as ort
 
     opts = ort.SessionOptions()
     opts.log_severity_level = 3
+    if not optimize:
+        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_DISABLE_ALL
     if threads is not None:
         opts.intra_op_num_threads = opts.inter_op_num_threads = threads
     session = ort.InferenceSession(proto.SerializeToString(), opts,
@@ -76,9 +89,31 @@ def _torch_outputs(model, x: np.ndarray) -> list[np.ndarray]:
     return [o.numpy() for o in outs]
 
 
-def compare_with_torch(proto, model, x: np.ndarray) -> float:
-    """Relative error of onnxruntime's outputs against ``model``'s on ``x``."""
-    return relative_error(run_onnxruntime(proto, x), _torch_outputs(model, x))
+def compare_with_torch(proto, model, x: np.ndarray, *, optimize: bool = True) -> float:
+    """Relative error of onnxruntime's outputs against ``model``'s on ``x`` (``optimize``: see
+    :func:`run_onnxruntime`)."""
+    return relative_error(run_onnxruntime(proto, x, optimize=optimize),
+                          _torch_outputs(model, x))
+
+
+def cpu_int8_support() -> str:
+    """What this CPU offers onnxruntime's fused int8 kernels, in words (x86: whether it has
+    VNNI; elsewhere the machine name)."""
+    import platform
+
+    machine = platform.machine().lower()
+    if machine not in ("x86_64", "amd64", "i686", "i386"):
+        return f"{machine} CPU"
+    try:
+        with open("/proc/cpuinfo", encoding="ascii", errors="replace") as f:
+            flags = next((line.split(":", 1)[1].split() for line in f
+                          if line.startswith("flags")), [])
+    except OSError:
+        return "x86 CPU (VNNI support unknown)"
+    if "avx512_vnni" in flags or "avx_vnni" in flags:
+        return "x86 CPU with VNNI"
+    return ("x86 CPU without VNNI (onnxruntime's u8 x s8 int8 kernels sum pairs of products "
+            "in 16 bits and can saturate)")
 
 
 def reference_inputs(recipe_name: str, shape, n: int, seed: int = 0) -> np.ndarray:
@@ -100,7 +135,8 @@ class OnnxVerifyResult:
     path: Path
     proto: object
     float_error: float
-    int8_error: float | None
+    int8_error: float | None  # QDQ semantics (what TensorRT runs)
+    int8_fused_error: float | None  # onnxruntime's fused int8 CPU kernels, on this CPU
     torch_macs: int
     graph_macs: int
     roofline: object
@@ -140,7 +176,7 @@ def export_onnx_verified(recipe, out_path: str | os.PathLike, *, target, batch: 
     if not float_error <= FLOAT_TOLERANCE:
         raise VerifyError(f"onnxruntime differs from PyTorch by {float_error:.3g} (relative), "
                           f"more than {FLOAT_TOLERANCE:g}")
-    int8_error = None
+    int8_error = fused_error = None
     checks = {"float_relative_error": float_error}
     if int8:
         from ..emit.onnx_int8 import load_calibration, quantize_int8
@@ -148,8 +184,11 @@ def export_onnx_verified(recipe, out_path: str | os.PathLike, *, target, batch: 
         samples = load_calibration(calib, shape)
         proto = quantize_int8(proto, samples)
         n = len(samples) // batch * batch
-        int8_error = compare_with_torch(proto, model, samples[:n])
-        checks.update(int8_relative_error_on_calibration=int8_error,
+        int8_error = compare_with_torch(proto, model, samples[:n], optimize=False)
+        fused_error = compare_with_torch(proto, model, samples[:n])
+        checks.update(int8_qdq_relative_error_on_calibration=int8_error,
+                      int8_ort_fused_relative_error_on_calibration=fused_error,
+                      int8_ort_fused_cpu=cpu_int8_support(),
                       int8_calibration=str(calib), int8_calibration_samples=int(len(samples)))
     meta = read_metadata(proto)
     meta["checks_at_export"] = checks
@@ -158,7 +197,7 @@ def export_onnx_verified(recipe, out_path: str | os.PathLike, *, target, batch: 
             entry.value = json.dumps(meta, sort_keys=True)
     path = save_onnx(proto, out_path)
     report = roofline_onnx(proto, t, precision="int8" if int8 else "fp16")
-    return OnnxVerifyResult(path, proto, float_error, int8_error, total,
+    return OnnxVerifyResult(path, proto, float_error, int8_error, fused_error, total,
                             sum(counted.values()), report)
 
 
@@ -227,11 +266,16 @@ def verify_onnx(path: str | os.PathLike, *, target: str | None = None,
             raise ModelFormatError(f"{root}: recorded recipe is malformed ({exc})") from None
         model, shape = build_cnn_model(r)
         x = reference_inputs(r.name, shape, max(4 // batch, 1) * batch, r.seed + 1)
-        err = compare_with_torch(proto, model, x)
+        err = compare_with_torch(proto, model, x, optimize=not int8)
         if int8:
             report.checks.append(Check("onnxruntime vs PyTorch (int8)", bool(np.isfinite(err)),
                                        f"relative error {err:.4g} on {len(x)} seeded inputs "
-                                       "(reported; int8 has no tolerance)"))
+                                       "with QDQ semantics, as TensorRT runs it (reported; "
+                                       "int8 has no tolerance)"))
+            fused = compare_with_torch(proto, model, x)
+            report.checks.append(Check("onnxruntime fused int8 kernels", bool(np.isfinite(fused)),
+                                       f"relative error {fused:.4g} (reported, not a check of "
+                                       f"the model: {cpu_int8_support()})"))
         else:
             report.checks.append(Check("onnxruntime vs PyTorch", err <= FLOAT_TOLERANCE,
                                        f"relative error {err:.3g} on {len(x)} seeded inputs, "

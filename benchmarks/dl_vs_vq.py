@@ -32,12 +32,12 @@ import torch.nn.functional as F
 from torch import nn
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import FACES  # noqa: E402
+from _common import FACES
 
-from hwcodesign.cnn.codebooks import fit_codebook, select_parameters  # noqa: E402
-from hwcodesign.cnn.layers import CodebookConv2d, CodebookLinear, canonical_weight  # noqa: E402
-from hwcodesign.cnn.zoo import load_mtcnn  # noqa: E402
-from hwcodesign.errors import ConfigError  # noqa: E402
+from hwcodesign.cnn.codebooks import fit_codebook, select_parameters
+from hwcodesign.cnn.layers import CodebookConv2d, CodebookLinear, canonical_weight
+from hwcodesign.cnn.zoo import load_mtcnn
+from hwcodesign.errors import ConfigError
 
 SUBSPACE_DIMS = (4, 8)
 CS = (2, 4)

@@ -42,7 +42,8 @@ if impl == "dlib":
     dlib.train_shape_predictor(train, out, o)
 else:
     start = time.perf_counter()
-    model = ERTTrainer(oversampling_amount=oversampling, nu=0.05, tree_depth=2, cascade_depth=cascades,
+    model = ERTTrainer(oversampling_amount=oversampling, nu=0.05, tree_depth=2,
+                       cascade_depth=cascades,
                        num_trees_per_cascade_level=trees, random_seed=int(seed),
                        num_threads=threads).fit(train)
     save_dat(model, out)
@@ -81,7 +82,9 @@ def main() -> None:
     for seed in args.seeds:
         rows.append((run("dlib", seed, args), run("ours", seed, args)))
         print(_row(str(seed), *rows[-1]))
-    mean = lambda i: {k: sum(r[i][k] for r in rows) / len(rows) for k in rows[0][i]}
+    def mean(i):
+        return {k: sum(r[i][k] for r in rows) / len(rows) for k in rows[0][i]}
+
     print(_row("mean", mean(0), mean(1)))
     if args.scale_oversampling:
         print(f"\nmemory at scale: oversampling {args.scale_oversampling} "

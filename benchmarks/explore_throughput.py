@@ -22,9 +22,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from hwcodesign.explore.space import load_space  # noqa: E402
-from hwcodesign.explore.study import (default_storage_url, monitor, open_study,  # noqa: E402
-                                      start_workers)
+from hwcodesign.explore.space import load_space
+from hwcodesign.explore.study import default_storage_url, monitor, open_study, start_workers
 
 
 def configurations(space, count: int, seed: int) -> list[dict]:

@@ -30,15 +30,15 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import FACES, shared_images  # noqa: E402
+from _common import FACES, shared_images
 
-from hwcodesign.cost import HLSDesign, ModelDims, Widths, estimate  # noqa: E402
-from hwcodesign.ert import ShapePredictor, load_dat  # noqa: E402
-from hwcodesign.ert.metrics import nme  # noqa: E402
-from hwcodesign.quantize import QuantSpec, quantize_ert  # noqa: E402
-from hwcodesign.quantize.leaf_codebooks import LeafCodebookSpec, compress_leaves  # noqa: E402
-from hwcodesign.resources import resolve_model  # noqa: E402
-from hwcodesign.verify import emulate, to_pixels  # noqa: E402
+from hwcodesign.cost import HLSDesign, ModelDims, Widths, estimate
+from hwcodesign.ert import ShapePredictor, load_dat
+from hwcodesign.ert.metrics import nme
+from hwcodesign.quantize import QuantSpec, quantize_ert
+from hwcodesign.quantize.leaf_codebooks import LeafCodebookSpec, compress_leaves
+from hwcodesign.resources import resolve_model
+from hwcodesign.verify import emulate, to_pixels
 
 #: the leaf memories of the kernel (as the cost model names them); the rest is the model's
 #: splits, pools and mean shape and the kernel's buffers

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from benchmarks._common import best_of  # noqa: E402
+from benchmarks._common import best_of
 
 #: model -> (input shape for the benchmark, accelerate spec)
 CASES = {
@@ -63,10 +63,14 @@ def main(argv=None) -> int:
 
     import torch
 
-    from hwcodesign.cost.gpu_roofline import graph_macs, roofline_onnx
     from hwcodesign.cnn.zoo import get_entry
-    from hwcodesign.emit.onnx_cnn import (ModelRecipe, accelerate_layers, build_cnn_model,
-                                          export_cnn_onnx)
+    from hwcodesign.cost.gpu_roofline import graph_macs, roofline_onnx
+    from hwcodesign.emit.onnx_cnn import (
+        ModelRecipe,
+        accelerate_layers,
+        build_cnn_model,
+        export_cnn_onnx,
+    )
     from hwcodesign.verify.onnx_check import compare_with_torch
 
     torch.set_num_threads(args.threads)

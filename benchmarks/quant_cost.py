@@ -46,9 +46,11 @@ def main() -> None:
                         * spec.leaf_exponent_bits for c in model.cascades)  # + per-leaf shifts
         leaf_mb = leaf_bits / 8 / 1e6
         diff = np.abs(fixed - float_pred)
-        print(f"{spec.leaf_bits:4d} {spec.leaf_scale:>11} {spec.delta_bits:3d}/{spec.delta_frac:<3d} "
+        seconds = time.perf_counter() - start
+        print(f"{spec.leaf_bits:4d} {spec.leaf_scale:>11} "
+              f"{spec.delta_bits:3d}/{spec.delta_frac:<3d} "
               f"{leaf_mb:7.1f} {err:8.5f} {100 * (err / base - 1):+6.2f}% "
-              f"{diff.mean():7.4f} mean {diff.max():5.2f} max  ({time.perf_counter() - start:.1f} s)")
+              f"{diff.mean():7.4f} mean {diff.max():5.2f} max  ({seconds:.1f} s)")
 
 
 if __name__ == "__main__":

@@ -260,8 +260,7 @@ def _export_conv_hls(args) -> int:
 def cmd_export_hls(args) -> int:
     if str(args.model).endswith(".pt"):  # a stage-wise checkpoint: a codebook conv layer
         return _export_conv_hls(args)
-    from .cost import load_target
-    from .cost import HLSDesign
+    from .cost import HLSDesign, load_target
     from .ert import load_dat
     from .quantize import QuantSpec, quantize_ert
     from .resources import resolve_model
@@ -499,8 +498,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_train_parser(sub)
     _add_export_parser(sub, model_help)
 
-    from .cnn.macs import add_macs_arguments
     from .cnn.compress_cli import add_compress_arguments
+    from .cnn.macs import add_macs_arguments
     from .ert.distill import add_distill_arguments
 
     add_macs_arguments(sub.add_parser(

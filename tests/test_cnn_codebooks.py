@@ -15,11 +15,19 @@ from torch.utils._python_dispatch import TorchDispatchMode
 
 from hwcodesign.cnn import codebooks as cb
 from hwcodesign.cnn.codebooks import (
-    batched_omp, equal_cost_dict_size, fit_codebook, macs_dl, macs_original, macs_vq,
+    batched_omp,
+    equal_cost_dict_size,
+    fit_codebook,
+    macs_dl,
+    macs_original,
+    macs_vq,
     select_parameters,
 )
 from hwcodesign.cnn.layers import (
-    CodebookConv2d, CodebookConvTranspose2d, CodebookLinear, canonical_weight,
+    CodebookConv2d,
+    CodebookConvTranspose2d,
+    CodebookLinear,
+    canonical_weight,
 )
 from hwcodesign.errors import ConfigError
 

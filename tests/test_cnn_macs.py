@@ -16,11 +16,30 @@ import torch
 from torch import nn
 
 from hwcodesign.cnn import macs as M
-from hwcodesign.cnn.macs import (LayerCost, accelerated_total, acceleration_sweep, cli_macs,
-                                 format_table, layer_table, parse_accelerate_spec,
-                                 resolve_ratios, select, share, summarize)
-from hwcodesign.cnn.zoo import (ZOO, get_entry, load_mtcnn, mtcnn_onet, mtcnn_pnet,
-                                mtcnn_rnet, pointpillars, pv_rcnn_bev, squeezedet)
+from hwcodesign.cnn.macs import (
+    LayerCost,
+    accelerated_total,
+    acceleration_sweep,
+    cli_macs,
+    format_table,
+    layer_table,
+    parse_accelerate_spec,
+    resolve_ratios,
+    select,
+    share,
+    summarize,
+)
+from hwcodesign.cnn.zoo import (
+    ZOO,
+    get_entry,
+    load_mtcnn,
+    mtcnn_onet,
+    mtcnn_pnet,
+    mtcnn_rnet,
+    pointpillars,
+    pv_rcnn_bev,
+    squeezedet,
+)
 from hwcodesign.errors import ConfigError, ModelFormatError
 
 

@@ -85,7 +85,7 @@ def test_resume_skips_completed_stages(trained, tmp_path):
     calls = []
     second = StagewiseCompressor("dl", 8, finetune_epochs=1, checkpoint_dir=ck, progress=False)
     orig = second._finetune
-    second._finetune = lambda m, l, stage: (calls.append(stage), orig(m, l, stage))
+    second._finetune = lambda m, loader, stage: (calls.append(stage), orig(m, loader, stage))
     model = copy.deepcopy(base)
     resumed = second.run(model, STAGES, train_loader, _eval(test_loader))
     assert calls == [3] and resumed.resumed_stages == 2

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 from test_hls_conv import needs_gxx, random_layer
 
-from hwcodesign.cost.conv_estimate import ADD_FILL, MAC_FILL, ConvDims, estimate_conv
 from hwcodesign.cost import bram18_for
+from hwcodesign.cost.conv_estimate import ADD_FILL, MAC_FILL, ConvDims, estimate_conv
 from hwcodesign.quantize.fixed_conv import ConvQuantSpec, quantize_conv
 from hwcodesign.verify.conv_project import export_verified_conv
 from hwcodesign.verify.project import verify_project

@@ -7,9 +7,23 @@ import math
 import pytest
 import yaml
 
-from hwcodesign.cost import (Estimate, FPGATarget, GPUTarget, HLSDesign, ModelDims, Widths,
-                             bram18_for, dsp_for, estimate, index_bytes, list_targets,
-                             load_target, operation_counts, roofline, uram_for)
+from hwcodesign.cost import (
+    Estimate,
+    FPGATarget,
+    GPUTarget,
+    HLSDesign,
+    ModelDims,
+    Widths,
+    bram18_for,
+    dsp_for,
+    estimate,
+    index_bytes,
+    list_targets,
+    load_target,
+    operation_counts,
+    roofline,
+    uram_for,
+)
 from hwcodesign.errors import ConfigError
 from hwcodesign.resources import bundled
 

@@ -1,4 +1,5 @@
-"""dlib .dat format: byte-identical round trips, dlib loads what we write, bad files fail cleanly."""
+"""dlib .dat format: byte-identical round trips, dlib loads what we write, bad files fail
+cleanly."""
 
 import numpy as np
 import pytest

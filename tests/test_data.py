@@ -32,9 +32,18 @@ from hwcodesign.errors import DatasetError
 cv2 = pytest.importorskip("cv2")
 
 JPEGS = [
-    "2007_007763.jpg", "2008_001009.jpg", "2008_001322.jpg", "2008_002079.jpg",
-    "2008_002470.jpg", "2008_002506.jpg", "2008_004176.jpg", "2008_007676.jpg",
-    "2009_004587.jpg", "Tom_Cruise_avp_2014_4.jpg", "bald_guys.jpg", "dogs.jpg",
+    "2007_007763.jpg",
+    "2008_001009.jpg",
+    "2008_001322.jpg",
+    "2008_002079.jpg",
+    "2008_002470.jpg",
+    "2008_002506.jpg",
+    "2008_004176.jpg",
+    "2008_007676.jpg",
+    "2009_004587.jpg",
+    "Tom_Cruise_avp_2014_4.jpg",
+    "bald_guys.jpg",
+    "dogs.jpg",
 ]
 
 # Grey-level difference between OpenCV's and dlib's JPEG decoding, measured with
@@ -62,7 +71,10 @@ def _write_png(path: Path, pixels: np.ndarray, color_type: int, bit_depth: int =
 
     ihdr = struct.pack(">IIBBBBB", w, h, bit_depth, color_type, 0, 0, 0)
     path.write_bytes(
-        b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(raw)) + chunk(b"IEND", b"")
+        b"\x89PNG\r\n\x1a\n"
+        + chunk(b"IHDR", ihdr)
+        + chunk(b"IDAT", zlib.compress(raw))
+        + chunk(b"IEND", b"")
     )
 
 
@@ -121,7 +133,10 @@ def test_group_by_image_keeps_first_seen_order():
 def dlib_images(dlib_faces):
     dlib = pytest.importorskip("dlib")
     return {
-        name: (dlib.load_grayscale_image(str(dlib_faces / name)), dlib.load_rgb_image(str(dlib_faces / name)))
+        name: (
+            dlib.load_grayscale_image(str(dlib_faces / name)),
+            dlib.load_rgb_image(str(dlib_faces / name)),
+        )
         for name in JPEGS
     }
 
@@ -166,7 +181,13 @@ def test_load_gray_matches_dlib_within_measured_jpeg_decoder_difference(dlib_fac
 
 
 def test_load_rgb_matches_dlib_on_444_jpegs(dlib_faces, dlib_images):
-    for name in ["2008_001009.jpg", "2008_002079.jpg", "2008_002470.jpg", "2008_004176.jpg", "2009_004587.jpg"]:
+    for name in [
+        "2008_001009.jpg",
+        "2008_002079.jpg",
+        "2008_002470.jpg",
+        "2008_004176.jpg",
+        "2009_004587.jpg",
+    ]:
         assert np.array_equal(load_rgb(dlib_faces / name), dlib_images[name][1]), name
     ours = load_rgb(dlib_faces / "2008_002506.jpg").astype(int)
     assert np.abs(ours - dlib_images["2008_002506.jpg"][1]).max() == 1
@@ -188,7 +209,15 @@ def test_png_variants_match_dlib_exactly(tmp_path):
     cv2.imwrite(str(tmp_path / "rgba16.png"), bgra16)
     _write_png(tmp_path / "ga.png", rng.integers(0, 256, (23, 31, 2)), color_type=4)
     _write_png(tmp_path / "ga16.png", rng.integers(0, 600, (23, 31, 2)), color_type=4, bit_depth=16)
-    for name in ["rgba.png", "gray.png", "gray16.png", "rgb16.png", "rgba16.png", "ga.png", "ga16.png"]:
+    for name in [
+        "rgba.png",
+        "gray.png",
+        "gray16.png",
+        "rgb16.png",
+        "rgba16.png",
+        "ga.png",
+        "ga16.png",
+    ]:
         p = str(tmp_path / name)
         cases[name] = (
             np.array_equal(load_gray(p), dlib.load_grayscale_image(p)),
@@ -254,7 +283,9 @@ def _make_dataset(tmp_path: Path, body: str, images=("a.jpg",)) -> Path:
 
 
 def test_part_names_are_sorted_as_strings_and_missing_parts_are_nan(tmp_path):
-    xml = _make_dataset(tmp_path, """
+    xml = _make_dataset(
+        tmp_path,
+        """
   <image file='a.jpg'>
     <box top='0' left='0' width='10' height='10'>
       <part name='9' x='9' y='90'/><part name='10' x='10' y='100'/><part name='b' x='2' y='20'/>
@@ -263,47 +294,73 @@ def test_part_names_are_sorted_as_strings_and_missing_parts_are_nan(tmp_path):
       <part name='a' x='1' y='10'/>
     </box>
     <box top='1' left='1' width='3' height='3'/>
-  </image>""")
+  </image>""",
+    )
     s = load_imglab(xml)
     # names sorted lexicographically: '10' < '9' < 'a' < 'b'
     assert s[0].landmarks[:, 0].tolist()[:2] == [10, 9]
     assert np.isnan(s[0].landmarks[2]).all() and s[0].landmarks[3].tolist() == [2, 20]
-    assert s[1].ignore and s[1].box == (6, 5, 12, 12) and s[1].present.tolist() == [False, False, True, False]
+    assert (
+        s[1].ignore
+        and s[1].box == (6, 5, 12, 12)
+        and s[1].present.tolist() == [False, False, True, False]
+    )
     assert not s[2].present.any() and s[2].landmarks.shape == (4, 2)
     assert [x.image_path for x in s] == [tmp_path / "a.jpg"] * 3
     with pytest.raises(DatasetError, match="4 distinct part names, expected 3"):
         load_imglab(xml, expected_parts=3)
-    with pytest.raises(DatasetError, match=r"set\.xml:6: box 0 of image 'a\.jpg': has 3 parts, expected 4"):
+    with pytest.raises(
+        DatasetError, match=r"set\.xml:6: box 0 of image 'a\.jpg': has 3 parts, expected 4"
+    ):
         load_imglab(xml, expected_parts=4)
 
 
 @pytest.mark.parametrize(
     "body, message",
     [
-        ("<image file='a.jpg'><box top='0' left='0' width='5' height='5'></image>",
-         r"set\.xml:4: malformed XML \(mismatched tag"),
-        ("<image file='a.jpg'><box top='1.5' left='0' width='5' height='5'/></image>",
-         r"set\.xml:4: box 0 of image 'a\.jpg': attribute top='1\.5' is not an integer"),
-        ("<image file='a.jpg'><box top='0' left='0' width='5'/></image>",
-         r"box 0 of image 'a\.jpg': missing attribute 'height'"),
-        ("<image file='a.jpg'><box top='0' left='0' width='5' height='-5'/></image>",
-         "negative width or height"),
-        ("<image file='a.jpg'><box top='0' left='0' width='5' height='5' ignore='yes'/></image>",
-         "ignore='yes' must be 0 or 1"),
-        ("<image file='a.jpg'><box top='0' left='0' width='5' height='5'>"
-         "<part name='00' x='1' y='q'/></box></image>",
-         r"part '00' of box 0 of image 'a\.jpg': attribute y='q' is not an integer"),
-        ("<image file='a.jpg'><box top='0' left='0' width='5' height='5'>"
-         "<part name='00' x='1' y='1'/><part name='00' x='2' y='2'/></box></image>",
-         "duplicate part name"),
-        ("<image file='missing.jpg'><box top='0' left='0' width='5' height='5'/></image>",
-         r"image 'missing\.jpg': image file not found: .*missing\.jpg"),
-        ("<image file='../a.jpg'><box top='0' left='0' width='5' height='5'/></image>",
-         r"image path '\.\./a\.jpg' leaves the dataset folder"),
-        ("<image file='/etc/passwd'><box top='0' left='0' width='5' height='5'/></image>",
-         "leaves the dataset folder"),
-        ("<image><box top='0' left='0' width='5' height='5'/></image>",
-         "missing attribute 'file'"),
+        (
+            "<image file='a.jpg'><box top='0' left='0' width='5' height='5'></image>",
+            r"set\.xml:4: malformed XML \(mismatched tag",
+        ),
+        (
+            "<image file='a.jpg'><box top='1.5' left='0' width='5' height='5'/></image>",
+            r"set\.xml:4: box 0 of image 'a\.jpg': attribute top='1\.5' is not an integer",
+        ),
+        (
+            "<image file='a.jpg'><box top='0' left='0' width='5'/></image>",
+            r"box 0 of image 'a\.jpg': missing attribute 'height'",
+        ),
+        (
+            "<image file='a.jpg'><box top='0' left='0' width='5' height='-5'/></image>",
+            "negative width or height",
+        ),
+        (
+            "<image file='a.jpg'><box top='0' left='0' width='5' height='5' ignore='yes'/></image>",
+            "ignore='yes' must be 0 or 1",
+        ),
+        (
+            "<image file='a.jpg'><box top='0' left='0' width='5' height='5'>"
+            "<part name='00' x='1' y='q'/></box></image>",
+            r"part '00' of box 0 of image 'a\.jpg': attribute y='q' is not an integer",
+        ),
+        (
+            "<image file='a.jpg'><box top='0' left='0' width='5' height='5'>"
+            "<part name='00' x='1' y='1'/><part name='00' x='2' y='2'/></box></image>",
+            "duplicate part name",
+        ),
+        (
+            "<image file='missing.jpg'><box top='0' left='0' width='5' height='5'/></image>",
+            r"image 'missing\.jpg': image file not found: .*missing\.jpg",
+        ),
+        (
+            "<image file='../a.jpg'><box top='0' left='0' width='5' height='5'/></image>",
+            r"image path '\.\./a\.jpg' leaves the dataset folder",
+        ),
+        (
+            "<image file='/etc/passwd'><box top='0' left='0' width='5' height='5'/></image>",
+            "leaves the dataset folder",
+        ),
+        ("<image><box top='0' left='0' width='5' height='5'/></image>", "missing attribute 'file'"),
     ],
 )
 def test_bad_imglab_files_are_reported(tmp_path, body, message):
@@ -335,12 +392,18 @@ def test_allow_outside_accepts_escaping_paths(tmp_path):
     (tmp_path / "outside.jpg").write_bytes(b"x")
     sub = tmp_path / "sub"
     sub.mkdir()
-    xml = _make_dataset(sub, "<image file='../outside.jpg'><box top='0' left='0' width='5' height='5'/></image>", ())
+    xml = _make_dataset(
+        sub, "<image file='../outside.jpg'><box top='0' left='0' width='5' height='5'/></image>", ()
+    )
     with pytest.raises(DatasetError, match="leaves the dataset folder"):
         load_imglab(xml)
     s = load_imglab(xml, allow_outside=True)
     assert s[0].image_path == tmp_path / "outside.jpg"
-    inside = _make_dataset(sub, "<image file='x/../b.jpg'><box top='0' left='0' width='5' height='5'/></image>", ("b.jpg",))
+    inside = _make_dataset(
+        sub,
+        "<image file='x/../b.jpg'><box top='0' left='0' width='5' height='5'/></image>",
+        ("b.jpg",),
+    )
     assert load_imglab(inside)[0].image_path == sub / "b.jpg"  # '..' that stays inside is fine
 
 
@@ -400,7 +463,12 @@ def test_load_pts_one_based_and_box(tmp_path):
     assert s.landmarks.tolist() == [[0.0, 0.0], [9.5, 19.25], [3.0, 29.0]]
     assert s.box == (0, 0, 10, 29)  # bounding box rounded outward
     s0 = load_pts(p, one_based=False, image_path=tmp_path / "face.png")
-    assert s0.landmarks.tolist() == [[1.0, 1.0], [10.5, 20.25], [4.0, 30.0]] and s0.box == (1, 1, 11, 30)
+    assert s0.landmarks.tolist() == [[1.0, 1.0], [10.5, 20.25], [4.0, 30.0]] and s0.box == (
+        1,
+        1,
+        11,
+        30,
+    )
     (tmp_path / "face.jpg").write_bytes(b"x")
     assert load_pts(p).image_path == tmp_path / "face.jpg"  # .jpg is tried first
 
@@ -424,7 +492,10 @@ def test_load_pts_dir(tmp_path):
     [
         ("version: 1\nn_points: 3\n{\n1 2\n3 4\n}\n", "n_points: 3 but 2 points are listed"),
         ("version: 1\nn_points: 2\n{\n1 2\n3 4\n", r"missing '\}'"),
-        ("version: 1\nn_points: 2\n{\n1 2\n3 x\n}\n", r"x\.pts:5: coordinates '3 x' are not numbers"),
+        (
+            "version: 1\nn_points: 2\n{\n1 2\n3 x\n}\n",
+            r"x\.pts:5: coordinates '3 x' are not numbers",
+        ),
         ("version: 1\nn_points: 2\n{\n1 2\n3 4 5\n}\n", r"x\.pts:5: expected 'x y'"),
         ("version: 1\nn_points: 2\n{\n1 2\nnan 4\n}\n", "not finite"),
         ("version: 1\nn_points: 2\n1 2\n3 4\n}\n", r"x\.pts:3: expected a 'key: value' header"),
@@ -476,8 +547,13 @@ def test_load_ljson_versions_swap_y_x(tmp_path):
         load_ljson(tmp_path / "g.ljson", image_path=tmp_path / "f.jpg")
     t = load_ljson(tmp_path / "g.ljson", image_path=tmp_path / "f.jpg", group="other")
     assert t.landmarks.tolist() == [[2.0, 1.0]]
-    v1 = {"version": 1, "groups": [{"label": "a", "landmarks": [{"point": [20, 10]}]},
-                                   {"label": "b", "landmarks": [{"point": [None, None]}, {"point": [40.5, 30]}]}]}
+    v1 = {
+        "version": 1,
+        "groups": [
+            {"label": "a", "landmarks": [{"point": [20, 10]}]},
+            {"label": "b", "landmarks": [{"point": [None, None]}, {"point": [40.5, 30]}]},
+        ],
+    }
     (tmp_path / "f.ljson").write_text(json.dumps(v1))
     assert load_ljson(tmp_path / "f.ljson") == s
 
@@ -488,13 +564,19 @@ def test_load_ljson_versions_swap_y_x(tmp_path):
         ('{"version": 2, "landmarks": {"points": [[1, 2]]', r"bad\.ljson:1: invalid JSON"),
         ('{"version": 2, "landmarks": {}}', "missing key 'points' in 'landmarks'"),
         ('{"landmarks": {"points": [[1, 2]]}}', "missing key 'version'"),
-        ('{"version": 2, "landmarks": {"points": [[1, 2, 3]]}}', r"point 0 of landmarks\.points must be a \[y, x\] pair, got 3 values"),
+        (
+            '{"version": 2, "landmarks": {"points": [[1, 2, 3]]}}',
+            r"point 0 of landmarks\.points must be a \[y, x\] pair, got 3 values",
+        ),
         ('{"version": 2, "landmarks": {"points": []}}', "must be a non-empty list"),
         ('{"version": 2, "landmarks": {"points": [[1, "a"]]}}', "non-numeric coordinates"),
         ('{"version": 2, "landmarks": {"points": [[null, null]]}}', "every landmark is missing"),
         ('{"version": 7}', "unsupported ljson version 7"),
-        ('{"version": 3, "groups": {"g": {"landmarks": {"pts": []}}}}', r"missing key 'points' in groups\.g\.landmarks"),
-        ('[1, 2]', "the top-level object is not a JSON object"),
+        (
+            '{"version": 3, "groups": {"g": {"landmarks": {"pts": []}}}}',
+            r"missing key 'points' in groups\.g\.landmarks",
+        ),
+        ("[1, 2]", "the top-level object is not a JSON object"),
     ],
 )
 def test_corrupt_ljson_files_are_reported(tmp_path, content, message):

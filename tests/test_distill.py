@@ -16,11 +16,12 @@ import pytest
 
 from hwcodesign.data import group_by_image, load_gray, load_imglab, save_imglab
 from hwcodesign.data.detect import detect_faces
+from hwcodesign.errors import ConfigError, DatasetError, NoFaceError
 from hwcodesign.ert import ShapePredictor, load_dat
 from hwcodesign.ert.distill import (
+    MARKER,
     MIRROR_5,
     MIRROR_68,
-    MARKER,
     Augmentation,
     add_distill_arguments,
     augment,
@@ -28,7 +29,6 @@ from hwcodesign.ert.distill import (
     mirror_permutation,
 )
 from hwcodesign.ert.metrics import round_like_dlib
-from hwcodesign.errors import ConfigError, DatasetError, NoFaceError
 
 cv2 = pytest.importorskip("cv2")
 dlib = pytest.importorskip("dlib")

@@ -8,7 +8,6 @@ import json
 from pathlib import Path
 
 import pytest
-
 from export_corpus import corpus_hashes
 
 GOLDEN = Path(__file__).parent / "data" / "export_hashes.json"

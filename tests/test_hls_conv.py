@@ -19,8 +19,7 @@ from torch import nn
 from hwcodesign.cli import main
 from hwcodesign.cnn.codebooks import Codebook, select_parameters
 from hwcodesign.cnn.layers import CodebookConv2d
-from hwcodesign.emit.hls_conv import (export_conv_hls, kernel_identifier, read_tensors,
-                                      write_tensors)
+from hwcodesign.emit.hls_conv import export_conv_hls, kernel_identifier, read_tensors, write_tensors
 from hwcodesign.errors import ConfigError, ExportError, VerifyError
 from hwcodesign.quantize.fixed_conv import ConvQuantSpec, quantize_conv
 from hwcodesign.verify.conv_emulator import ConvCounters, emulate_conv, emulate_dense

@@ -14,10 +14,9 @@ import numpy as np
 import pytest
 import yaml
 
-from hwcodesign.emit import MARKER, c_comment, c_identifier, c_string_literal
-from hwcodesign.emit import hls_ert, tb_data
-from hwcodesign.ert.model import random_model
+from hwcodesign.emit import MARKER, c_comment, c_identifier, c_string_literal, hls_ert, tb_data
 from hwcodesign.errors import ConfigError, ExportError, VerifyError
+from hwcodesign.ert.model import random_model
 from hwcodesign.quantize import QuantSpec, quantize_ert
 from hwcodesign.verify import csim
 from hwcodesign.verify.emulator import emulate

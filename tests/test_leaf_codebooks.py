@@ -7,9 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from hwcodesign.errors import ConfigError, DatasetError
 from hwcodesign.ert import ShapePredictor
 from hwcodesign.ert.model import random_model
-from hwcodesign.errors import ConfigError, DatasetError
 from hwcodesign.quantize.leaf_codebooks import (
     CompressedLeaves,
     LeafCodebookSpec,
@@ -205,7 +205,6 @@ def test_leaf_assignments_match_the_float_predictor():
 @pytest.fixture(scope="module")
 def dlib5_head(dlib_model_path):
     from hwcodesign.ert import load_dat
-
     from hwcodesign.ert.model import ERTModel
 
     model = load_dat(dlib_model_path("shape_predictor_5_face_landmarks.dat"))
@@ -445,8 +444,7 @@ def test_codebook_kernel_equals_emulator(tmp_path, case):
 def test_exported_codebook_project_verifies(tmp_path, method):
     import yaml
 
-    from hwcodesign.cost import load_target
-    from hwcodesign.cost import HLSDesign
+    from hwcodesign.cost import HLSDesign, load_target
     from hwcodesign.quantize import quantize_ert
     from hwcodesign.verify.project import export_verified, verify_project
 

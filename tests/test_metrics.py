@@ -38,7 +38,9 @@ def test_dlib_mean_error_hand_computed():
     assert dlib_mean_error(pred, truth, scales=[5.0]) == 0.5
     assert dlib_mean_error(pred[0], truth[0]) == 2.5  # one face as (N, 2)
     # the mean is over (face, part) pairs, not over faces; NaN truth parts are skipped
-    truth2 = np.array([[[0.0, 0.0], [np.nan, np.nan], [1.0, 1.0]], [[0.0, 0.0], [5.0, 5.0], [1.0, 1.0]]])
+    truth2 = np.array(
+        [[[0.0, 0.0], [np.nan, np.nan], [1.0, 1.0]], [[0.0, 0.0], [5.0, 5.0], [1.0, 1.0]]]
+    )
     pred2 = np.array([[[6.0, 0.0], [99.0, 99.0], [1.0, 1.0]], [[0.0, 0.0], [5.0, 5.0], [1.0, 1.0]]])
     assert dlib_mean_error(pred2, truth2) == pytest.approx(6.0 / 5)
     pred2[0, 1] = np.nan  # a prediction may be NaN where the truth is missing
@@ -139,7 +141,9 @@ def test_evaluate_landmarks_and_reporting():
     assert isinstance(m, LandmarkMetrics)
     assert (m.n_faces, m.n_landmarks) == (2, 68)
     assert m.mean_pixel_error == pytest.approx(7.5)
-    assert m.nme_outer_eye == pytest.approx(0.05) and m.per_face_nme_outer_eye.tolist() == pytest.approx([0.05, 0.05])
+    assert m.nme_outer_eye == pytest.approx(
+        0.05
+    ) and m.per_face_nme_outer_eye.tolist() == pytest.approx([0.05, 0.05])
     assert m.nme_pupil == pytest.approx(5 / 76)
     assert (m.failure_rate_008, m.failure_rate_010) == (0.0, 0.0)
     assert m.auc_008 == pytest.approx(1 - 0.05 / 0.08) and m.auc_010 == pytest.approx(0.5)
@@ -204,7 +208,13 @@ def dlib_predictions(dlib_faces, dlib_model_path):
             preds[kind].append([(p.x, p.y) for p in det.parts()])
     truth = np.stack([s.landmarks for s in samples])
     return SimpleNamespace(
-        dlib=dlib, model=model, xml=xml, samples=samples, truth=truth, sp=sp, images=images,
+        dlib=dlib,
+        model=model,
+        xml=xml,
+        samples=samples,
+        truth=truth,
+        sp=sp,
+        images=images,
         preds={k: np.array(v, float) for k, v in preds.items()},
     )
 
@@ -222,7 +232,14 @@ def test_dlib_mean_error_equals_dlib_test_shape_predictor(dlib_predictions):
 
 def test_dlib_mean_error_with_scales_and_missing_parts_matches_dlib(dlib_predictions, tmp_path):
     d = dlib_predictions
-    dlib, model, samples, truth, preds, images = d.dlib, d.model, d.samples, d.truth, d.preds, d.images
+    dlib, model, samples, truth, preds, images = (
+        d.dlib,
+        d.model,
+        d.samples,
+        d.truth,
+        d.preds,
+        d.images,
+    )
     # (1) per-face scales, through dlib's in-memory overload
     scales = np.linalg.norm(truth[:, 36:42].mean(1) - truth[:, 42:48].mean(1), axis=1)
     order = list(dict.fromkeys(s.image_path for s in samples))
@@ -230,12 +247,15 @@ def test_dlib_mean_error_with_scales_and_missing_parts_matches_dlib(dlib_predict
     for path in order:
         idx = [i for i, s in enumerate(samples) if s.image_path == path]
         imgs.append(images[path]["gray"])
-        dets.append([
-            dlib.full_object_detection(
-                dlib.rectangle(*samples[i].box), [dlib.point(int(x), int(y)) for x, y in truth[i]]
-            )
-            for i in idx
-        ])
+        dets.append(
+            [
+                dlib.full_object_detection(
+                    dlib.rectangle(*samples[i].box),
+                    [dlib.point(int(x), int(y)) for x, y in truth[i]],
+                )
+                for i in idx
+            ]
+        )
         sc.append([float(scales[i]) for i in idx])
     reference = dlib.test_shape_predictor(imgs, dets, sc, d.sp)
     assert abs(dlib_mean_error(preds["gray"], truth, scales=scales) - reference) <= 1e-12
@@ -272,7 +292,10 @@ def test_our_gray_images_give_dlib_identical_predictions_here(dlib_predictions):
     d = dlib_predictions
     dlib, samples, sp, preds = d.dlib, d.samples, d.sp, d.preds
     ours = np.array(
-        [[(p.x, p.y) for p in sp(load_gray(s.image_path), dlib.rectangle(*s.box)).parts()] for s in samples],
+        [
+            [(p.x, p.y) for p in sp(load_gray(s.image_path), dlib.rectangle(*s.box)).parts()]
+            for s in samples
+        ],
         float,
     )
     assert np.array_equal(ours, preds["gray"])

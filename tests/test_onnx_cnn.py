@@ -14,17 +14,26 @@ from torch import nn  # noqa: E402
 
 from hwcodesign.cli import main  # noqa: E402
 from hwcodesign.cnn.codebooks import Codebook, select_parameters  # noqa: E402
-from hwcodesign.cnn.layers import (CodebookConv2d, CodebookConvTranspose2d,  # noqa: E402
-                                   CodebookLinear)
+from hwcodesign.cnn.layers import CodebookConv2d, CodebookConvTranspose2d, CodebookLinear  # noqa: E402
 from hwcodesign.cnn.stagewise import model_macs  # noqa: E402
 from hwcodesign.cnn.zoo import get_entry  # noqa: E402
 from hwcodesign.cost.gpu_roofline import graph_layers, graph_macs, roofline_onnx  # noqa: E402
-from hwcodesign.emit.onnx_cnn import (ModelRecipe, accelerate_layers,  # noqa: E402
-                                      build_cnn_model, export_cnn_onnx, read_metadata)
-from hwcodesign.errors import (ConfigError, DatasetError, ExportError,  # noqa: E402
-                               ModelFormatError)
-from hwcodesign.verify.onnx_check import (compare_with_torch, cpu_int8_support,  # noqa: E402
-                                          relative_error, run_onnxruntime, verify_onnx)
+from hwcodesign.emit.onnx_cnn import (  # noqa: E402
+    ModelRecipe,
+    accelerate_layers,
+    build_cnn_model,
+    export_cnn_onnx,
+    read_metadata,
+)
+from hwcodesign.errors import ConfigError, DatasetError, ExportError, ModelFormatError  # noqa: E402
+from hwcodesign.verify.onnx_check import (  # noqa: E402
+    compare_with_torch,
+    cpu_int8_support,
+    relative_error,
+    run_onnxruntime,
+    verify_onnx,
+)
+
 
 @pytest.fixture(autouse=True, scope="module")
 def _one_torch_thread():
@@ -268,6 +277,7 @@ def test_int8_qdq_is_symmetric_per_channel_and_close(tmp_path):
 
     # an asymmetric model is not in TensorRT's form and is rejected
     from onnxruntime.quantization import QuantFormat, QuantType, quantize_static
+
     from hwcodesign.emit.onnx_int8 import _reader
 
     src, dst = tmp_path / "f.onnx", tmp_path / "q.onnx"

@@ -9,10 +9,9 @@ onnx = pytest.importorskip("onnx")
 ort = pytest.importorskip("onnxruntime")
 
 from hwcodesign.data import group_by_image, load_gray, load_imglab  # noqa: E402
-from hwcodesign.emit.onnx_ert import (_floor_shift, _Graph, _sat, _wrap,  # noqa: E402
-                                      export_ert_onnx)
-from hwcodesign.ert import ShapePredictor, load_dat, random_model  # noqa: E402
+from hwcodesign.emit.onnx_ert import _floor_shift, _Graph, _sat, _wrap, export_ert_onnx  # noqa: E402
 from hwcodesign.errors import ExportError  # noqa: E402
+from hwcodesign.ert import ShapePredictor, load_dat, random_model  # noqa: E402
 from hwcodesign.quantize import QuantSpec, quantize_ert, sat, wrap  # noqa: E402
 from hwcodesign.verify import emulate  # noqa: E402
 

@@ -603,7 +603,7 @@ def fit_dl(ws: np.ndarray, params: CodebookParams, *, seed: int = 0, n_init: int
         return bad
 
     n_iter = 0
-    for n_iter in range(1, max_iter + 1):
+    for n_iter in range(1, max_iter + 1):  # noqa: B007 -- the count is reported
         # (a) sparse coding
         idx, val = _sparse_coding(ws, atoms, lam_index, lam_value, assign, params.alpha)
         new = _objective(ws, _representatives(atoms, idx, val), assign)

@@ -34,8 +34,7 @@ from torch import nn
 from .._io import atomic_write_bytes, atomic_write_text
 from ..errors import ConfigError, ModelFormatError
 from .codebooks import Codebook, CodebookParams, select_parameters
-from .layers import CodebookConv2d, CodebookConvTranspose2d, CodebookLinear
-from .layers import _CodebookLayer
+from .layers import CodebookConv2d, CodebookConvTranspose2d, CodebookLinear, _CodebookLayer
 from .macs import layer_table
 
 __all__ = ["StageRow", "StageReport", "StagewiseCompressor", "model_macs", "default_stages",
@@ -524,7 +523,7 @@ def read_checkpoint(path) -> dict:
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
         meta = json.loads(state["meta"])
-    except Exception as exc:  # noqa: BLE001 -- any unreadable checkpoint
+    except Exception as exc:
         raise ModelFormatError(f"{path}: not a readable stage-wise checkpoint "
                                f"({type(exc).__name__}: {exc})") from None
     if not isinstance(meta, dict) or meta.get("version") != CHECKPOINT_VERSION:

@@ -36,9 +36,21 @@ from dataclasses import dataclass, field
 
 from ..errors import ConfigError
 from ..quantize.fixed_conv import ConvQuantSpec, FixedConv
-from .fpga_blocks import (ADD_LATENCY, BASE_FFS, BASE_LUTS, LOOP_OVERHEAD, M_AXI_FFS,
-                          M_AXI_LUTS, MUL_LATENCY, READ_LATENCY, bram18_for, capacity_of, dsp_for,
-                          fpga_target, index_bits)
+from .fpga_blocks import (
+    ADD_LATENCY,
+    BASE_FFS,
+    BASE_LUTS,
+    LOOP_OVERHEAD,
+    M_AXI_FFS,
+    M_AXI_LUTS,
+    MUL_LATENCY,
+    READ_LATENCY,
+    bram18_for,
+    capacity_of,
+    dsp_for,
+    fpga_target,
+    index_bits,
+)
 
 #: pipeline fill of a multiply-accumulate loop and of an add loop
 MAC_FILL = READ_LATENCY + MUL_LATENCY + ADD_LATENCY + LOOP_OVERHEAD
@@ -98,7 +110,7 @@ class ConvDims:
     output_size: tuple
 
     @classmethod
-    def of(cls, fixed: FixedConv, input_size) -> "ConvDims":
+    def of(cls, fixed: FixedConv, input_size) -> ConvDims:
         h, w = input_size
         return cls(fixed.method, fixed.n_subspaces, fixed.subspace_dim, fixed.k,
                    fixed.out_channels, fixed.dict_size, fixed.alpha, tuple(fixed.kernel_size),
@@ -106,7 +118,7 @@ class ConvDims:
                    tuple(fixed.output_size(h, w)))
 
     @classmethod
-    def from_layer(cls, layer: dict) -> "ConvDims":
+    def from_layer(cls, layer: dict) -> ConvDims:
         try:
             return cls(layer["method"], int(layer["subspaces"]), int(layer["subspace_dim"]),
                        int(layer["k"]), int(layer["out_channels"]),

@@ -5,8 +5,8 @@ choices (:class:`HLSDesign`), each validated with an error naming the field and 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields
-from typing import Mapping
 
 from ..errors import ConfigError
 
@@ -67,11 +67,11 @@ class Widths:
             check_int("widths", f.name, getattr(self, f.name), low, 64)
 
     @classmethod
-    def from_mapping(cls, values) -> "Widths":
+    def from_mapping(cls, values) -> Widths:
         return from_mapping(cls, values, "widths")
 
     @classmethod
-    def of(cls, obj) -> "Widths":
+    def of(cls, obj) -> Widths:
         """``obj`` as Widths: Widths, None (the defaults), a mapping of these five fields, or
         any object with them as attributes (a ``QuantSpec``)."""
         if obj is None or isinstance(obj, (cls, Mapping)):
@@ -126,7 +126,7 @@ class ModelDims:
         object.__setattr__(self, "codebooks", _codebook_dims(self.codebooks, len(out)))
 
     @classmethod
-    def of(cls, obj) -> "ModelDims":
+    def of(cls, obj) -> ModelDims:
         """``obj`` as ModelDims: ModelDims, an ``ERTModel`` or ``FixedERT`` (anything with
         ``n_landmarks`` and cascades having ``n_trees``, ``depth``, ``feature_pool_size``),
         a mapping ``{n_landmarks, cascades}`` or a pair ``(n_landmarks, cascades)``."""
@@ -267,7 +267,7 @@ class HLSDesign:
                                   f"{getattr(self, name)!r}")
 
     @classmethod
-    def from_mapping(cls, values) -> "HLSDesign":
+    def from_mapping(cls, values) -> HLSDesign:
         return from_mapping(cls, values, "HLS design")
 
     def values_per_cycle(self, n_landmarks: int) -> int:

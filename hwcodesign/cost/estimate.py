@@ -31,10 +31,28 @@ from dataclasses import dataclass
 
 from ..errors import ConfigError
 from .ert_design import HLSDesign, ModelDims, Widths
-from .fpga_blocks import (ADD_LATENCY, BASE_FFS, BASE_LUTS, DDR_LATENCY_NS, DDR_OUTSTANDING,
-                          LOOP_OVERHEAD, M_AXI_FFS, M_AXI_LUTS, MUL_LATENCY, PORTS_PER_BANK,
-                          READ_LATENCY, URAM_BITS, bram18_for, bytes_of, capacity_of, dsp_for,
-                          fpga_target, index_bits, index_bytes, uram_for)
+from .fpga_blocks import (
+    ADD_LATENCY,
+    BASE_FFS,
+    BASE_LUTS,
+    DDR_LATENCY_NS,
+    DDR_OUTSTANDING,
+    LOOP_OVERHEAD,
+    M_AXI_FFS,
+    M_AXI_LUTS,
+    MUL_LATENCY,
+    PORTS_PER_BANK,
+    READ_LATENCY,
+    URAM_BITS,
+    bram18_for,
+    bytes_of,
+    capacity_of,
+    dsp_for,
+    fpga_target,
+    index_bits,
+    index_bytes,
+    uram_for,
+)
 from .targets import FPGATarget, GPUTarget, load_target
 
 # ------------------------------------------------------------------------- ERT kernel constants

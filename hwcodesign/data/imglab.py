@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import os
 import re
+from collections.abc import Iterable
 from pathlib import Path, PurePosixPath
-from typing import Iterable
 from xml.parsers import expat
 from xml.sax.saxutils import escape
 
@@ -38,7 +38,7 @@ class _Node:
         self.line = line
         self.children: list[_Node] = []
 
-    def iter(self, tag: str) -> Iterable["_Node"]:
+    def iter(self, tag: str) -> Iterable[_Node]:
         return (c for c in self.children if c.tag == tag)
 
 

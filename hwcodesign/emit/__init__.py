@@ -13,8 +13,8 @@
 from .hls_conv import export_conv_hls
 from .hls_ert import KERNEL_NAMES, LEAF_STORAGES, export_hls, kernel_identifier
 from .hls_project import MARKER
-from .tb_data import default_tb_faces, read_landmarks
 from .identifiers import c_comment, c_identifier, c_string_literal
+from .tb_data import default_tb_faces, read_landmarks
 
 __all__ = ["KERNEL_NAMES", "LEAF_STORAGES", "MARKER", "c_comment", "c_identifier",
            "c_string_literal", "default_tb_faces", "export_conv_hls", "export_hls",

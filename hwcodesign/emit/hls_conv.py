@@ -30,9 +30,21 @@ import yaml
 from .. import __version__
 from ..errors import ConfigError, ExportError
 from ..quantize.fixed_conv import FixedConv
-from .hls_project import (MARKER, YamlDumper, c_init, check_project_args, check_target,
-                          clock_period_ns, clock_period_text, int_type, merge, publish,
-                          render, template, yaml_safe)
+from .hls_project import (
+    MARKER,
+    YamlDumper,
+    c_init,
+    check_project_args,
+    check_target,
+    clock_period_ns,
+    clock_period_text,
+    int_type,
+    merge,
+    publish,
+    render,
+    template,
+    yaml_safe,
+)
 from .identifiers import c_comment, c_identifier, c_string_literal
 
 TENSORS_MAGIC = b"HWCTENS1"
@@ -194,7 +206,7 @@ def _layer_text(e: _Export) -> str:
             f"{f.kernel_size[0]}x{f.kernel_size[1]}")
 
 
-def exact_loops(e: "_Export") -> dict[str, tuple[bool, int]]:
+def exact_loops(e: _Export) -> dict[str, tuple[bool, int]]:
     """Per accumulating loop, (whether its overflow rule can never act, the bound on its
     partial sums): the largest |partial sum| any input within input_bits can produce, from the
     largest stored constants, against 2^(acc_bits - 1) - 1.  Where it never acts the kernel adds
@@ -366,7 +378,8 @@ def _testbench(e: _Export) -> str:
 def _build_tcl(e: _Export) -> str:
     return render(template("ert/build.tcl.tmpl"), {
         **e.common(), "banner": e.banner("#", "build.tcl: Vitis HLS build"),
-        "part": e.part, "clock_period_ns": clock_period_text(e.clock_mhz), "clock_mhz": f"{e.clock_mhz:g}",
+        "part": e.part, "clock_period_ns": clock_period_text(e.clock_mhz),
+        "clock_mhz": f"{e.clock_mhz:g}",
         "default_steps": " ".join(DEFAULT_STEPS)}, "build.tcl.tmpl")
 
 
@@ -436,7 +449,8 @@ def _readme(e: _Export) -> str:
         "pad": f"{f.pad} (top, bottom, left, right)", "dilation": f"{f.dilation}",
         "in_h": h, "in_w": w, "out_h": ho, "out_w": wo, "emulator": emulator,
         "file_rows": _file_rows(e.ident), "default_steps": " ".join(DEFAULT_STEPS),
-        "part": e.part, "clock_mhz": f"{e.clock_mhz:g}", "clock_period_ns": clock_period_text(e.clock_mhz),
+        "part": e.part, "clock_mhz": f"{e.clock_mhz:g}",
+        "clock_period_ns": clock_period_text(e.clock_mhz),
         "in_values": f.in_channels * h * w, "out_values": f.out_channels * ho * wo,
         "input_frac": spec.input_frac, "input_bits": spec.input_bits,
         "out_frac": spec.out_frac, "out_bits": spec.out_bits, "design_text": design,

@@ -26,12 +26,32 @@ import yaml
 from .. import __version__
 from ..errors import ConfigError, ExportError
 from ..quantize.fixed_ert import FixedERT
-from .hls_project import (MARKER, YamlDumper, c_init, check_project_args, check_target,
-                          clock_period_ns, clock_period_text, int_type, merge, publish,
-                          render, template, yaml_safe)
+from .hls_project import (
+    MARKER,
+    YamlDumper,
+    c_init,
+    check_project_args,
+    check_target,
+    clock_period_ns,
+    clock_period_text,
+    int_type,
+    merge,
+    publish,
+    render,
+    template,
+    yaml_safe,
+)
 from .identifiers import c_comment, c_identifier, c_string_literal
-from .tb_data import (check_faces, default_tb_faces, leaf_bytes, padded_cascade, padded_trees,
-                      write_faces, write_landmarks, write_leaves)
+from .tb_data import (
+    check_faces,
+    default_tb_faces,
+    leaf_bytes,
+    padded_cascade,
+    padded_trees,
+    write_faces,
+    write_landmarks,
+    write_leaves,
+)
 
 LEAF_STORAGES = ("bram", "uram", "ddr")
 DEFAULT_STEPS = ("csim", "csynth")
@@ -649,7 +669,8 @@ def _testbench(e: _Export) -> str:
 def _build_tcl(e: _Export) -> str:
     return render(template("ert/build.tcl.tmpl"), {
         **e.common(), "banner": e.banner("#", "build.tcl: Vitis HLS build"),
-        "part": e.part, "clock_period_ns": clock_period_text(e.clock_mhz), "clock_mhz": f"{e.clock_mhz:g}",
+        "part": e.part, "clock_period_ns": clock_period_text(e.clock_mhz),
+        "clock_mhz": f"{e.clock_mhz:g}",
         "default_steps": " ".join(DEFAULT_STEPS),
     }, "build.tcl.tmpl")
 

@@ -305,7 +305,7 @@ def _stub_function():
         """Runs the codebook layer; exports as one placeholder node replaced afterwards."""
 
         @staticmethod
-        def forward(ctx, x, index, calls):  # noqa: ARG004 -- autograd.Function signature
+        def forward(ctx, x, index, calls):
             call = calls[index]
             # the layer's own ops must not enter the trace: the stub is all the tracer sees
             tracing = torch._C._get_tracing_state()

@@ -37,8 +37,8 @@ from pathlib import Path
 import numpy as np
 
 from .._io import atomic_write_bytes
-from ..ert.model import ERTModel
 from ..errors import ExportError, ModelFormatError
+from ..ert.model import ERTModel
 from ..quantize.fixed_ert import FixedERT
 
 MIN_OPSET = 17

@@ -110,7 +110,7 @@ def quantize_int8(float_model, samples: np.ndarray):
                 weight_type=QuantType.QInt8, per_channel=True,
                 extra_options={"ActivationSymmetric": True, "WeightSymmetric": True,
                                "QuantizeBias": False})
-        except Exception as exc:  # noqa: BLE001 -- onnxruntime raises many types
+        except Exception as exc:
             raise ExportError(f"int8 quantization failed: {type(exc).__name__}: "
                               f"{str(exc).splitlines()[0] if str(exc) else ''}") from None
         finally:

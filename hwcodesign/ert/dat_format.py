@@ -30,7 +30,8 @@ from ..errors import ModelFormatError
 from .model import Cascade, ERTModel
 
 try:
-    from ._native import encode as _c_encode, tokenize as _c_tokenize
+    from ._native import encode as _c_encode
+    from ._native import tokenize as _c_tokenize
 except ImportError:  # pragma: no cover - exercised only without a C compiler at install time
     _c_encode = _c_tokenize = None
 
@@ -92,7 +93,8 @@ def _np_encode_ints(v: np.ndarray) -> bytes:
     out[starts] = (nbytes | np.where(v < 0, 0x80, 0)).astype(np.uint8)
     for k in range(8):
         sel = nbytes > k
-        out[starts[sel] + 1 + k] = ((mag[sel] >> np.uint64(8 * k)) & np.uint64(0xFF)).astype(np.uint8)
+        byte = (mag[sel] >> np.uint64(8 * k)) & np.uint64(0xFF)
+        out[starts[sel] + 1 + k] = byte.astype(np.uint8)
     return out.tobytes()
 
 

@@ -201,11 +201,12 @@ def augment(gray: np.ndarray, boxes, landmarks, aug: Augmentation,
     2. a brightness offset added to every pixel, clipped to 0..255;
     3. one affine, rotation by the drawn angle (degrees, positive counter-clockwise as the
        image is displayed: OpenCV's ``getRotationMatrix2D`` convention) and scaling by the
-       drawn factor about the image centre ``((W - 1) / 2, (H - 1) / 2)``, applied to the image with ``cv2.warpAffine``
-       (bilinear, border as ``aug.border``) and to the landmarks exactly.  A box keeps its
-       centre on the affine and has its width and height multiplied by the scale factor and
-       rounded (a detector's box around a slightly rotated face is about the same size); it
-       stays an inclusive integer box.  With no rotation and scale 1 the boxes are unchanged.
+       drawn factor about the image centre ``((W - 1) / 2, (H - 1) / 2)``, applied to the
+       image with ``cv2.warpAffine`` (bilinear, border as ``aug.border``) and to the
+       landmarks exactly.  A box keeps its centre on the affine and has its width and height
+       multiplied by the scale factor and rounded (a detector's box around a slightly rotated
+       face is about the same size); it stays an inclusive integer box.  With no rotation and
+       scale 1 the boxes are unchanged.
 
     Faces may end up partly outside the image; :func:`distill` drops those.
     """

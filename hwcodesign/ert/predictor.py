@@ -17,7 +17,7 @@ top-left pixel, (1, 1) the bottom-right one.
 
 from __future__ import annotations
 
-from typing import Iterable, Sequence
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 
@@ -65,7 +65,8 @@ def as_boxes(boxes) -> np.ndarray:
     if b.ndim == 1 and b.size == 4:
         b = b[None]
     if b.ndim != 2 or b.shape[1] != 4:
-        raise ConfigError(f"boxes must be (n, 4) as (left, top, right, bottom), got shape {b.shape}")
+        raise ConfigError(f"boxes must be (n, 4) as (left, top, right, bottom), got shape "
+                          f"{b.shape}")
     if b.size and not np.issubdtype(b.dtype, np.integer):
         if not np.all(np.isfinite(b)) or np.any(b != np.round(b)):
             raise ConfigError("box coordinates must be whole pixels")
@@ -115,7 +116,7 @@ class ShapePredictor:
         returns the landmarks of all faces, in order, as (B, N, 2) float64."""
         return self.predict_batch(FaceBatch.from_items(items))
 
-    def predict_batch(self, batch: "FaceBatch") -> np.ndarray:
+    def predict_batch(self, batch: FaceBatch) -> np.ndarray:
         """Landmarks (B, N, 2) float64 in image pixels for the faces of a :class:`FaceBatch`."""
         n = self.model.n_landmarks
         if batch.n_faces == 0:
@@ -171,7 +172,7 @@ class FaceBatch:
         self.scale_x, self.scale_y = box[:, 2:3] - self.left, box[:, 3:4] - self.top
 
     @classmethod
-    def from_items(cls, items: Iterable[tuple[np.ndarray, Sequence]]) -> "FaceBatch":
+    def from_items(cls, items: Iterable[tuple[np.ndarray, Sequence]]) -> FaceBatch:
         """From [(uint8 gray image, boxes), ...]; an image given several times is stored once."""
         images, image_of_face, all_boxes, seen = [], [], [], {}
         for image, boxes in items:
@@ -193,7 +194,7 @@ class FaceBatch:
     def n_faces(self) -> int:
         return len(self.boxes)
 
-    def select(self, faces: np.ndarray) -> "FaceBatch":
+    def select(self, faces: np.ndarray) -> FaceBatch:
         """A batch of the given face indices (repeats allowed), sharing this pixel buffer."""
         out = object.__new__(FaceBatch)
         out.pixels, out.outside = self.pixels, self.outside

@@ -29,9 +29,9 @@ from __future__ import annotations
 import hashlib
 import os
 import sys
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Iterable
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -118,7 +118,7 @@ class TrainOptions:
         return ["lambda" if f.name == "lambda_" else f.name for f in fields(cls)]
 
     @classmethod
-    def from_mapping(cls, values: dict, source: str = "options") -> "TrainOptions":
+    def from_mapping(cls, values: dict, source: str = "options") -> TrainOptions:
         """Build from a mapping with user-facing names (e.g. a YAML file); unknown keys are
         refused with the list of known ones."""
         if not isinstance(values, dict):
@@ -154,7 +154,7 @@ class ERTTrainer:
         self.options = TrainOptions(**options)
 
     @classmethod
-    def from_mapping(cls, values: dict, source: str = "options") -> "ERTTrainer":
+    def from_mapping(cls, values: dict, source: str = "options") -> ERTTrainer:
         """From user-facing option names (``lambda``, not ``lambda_``), e.g. a YAML mapping."""
         trainer = cls()
         trainer.options = TrainOptions.from_mapping(values, source)
@@ -311,7 +311,7 @@ class ERTTrainer:
         thresh = ((rng.random(count) * 256 - 128) / 2).astype(np.float32)
         return pairs // p, pairs % p, thresh
 
-    def _fit_tree(self, rng, feat, state: "_State", pair_cdf):
+    def _fit_tree(self, rng, feat, state: _State, pair_cdf):
         """Grow one tree on the residuals and apply its leaves to the samples' shapes; return
         (split_idx (S, 2), split_thresh (S,), leaves (L, 2N)).  The tree is grown breadth
         first, every node of a level searched in one pass over the samples."""

@@ -62,7 +62,7 @@ def explore(space: SearchSpace | None, out_dir: str | os.PathLike, *,
         procs = start_workers(workers, url, study.study_name, out, heartbeat, threads)
         monitor(study, space, procs, progress=progress)
         codes = [p.returncode for p, _ in procs]
-        for (p, log), code in zip(procs, codes):
+        for (_, log), code in zip(procs, codes):
             if code != 0:
                 tail = log.read_text(errors="replace").strip().splitlines()[-3:]
                 print(f"hwcodesign explore: worker log {log} (exit {code}): "

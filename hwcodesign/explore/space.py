@@ -35,9 +35,10 @@ import copy
 import math
 import os
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from ..errors import ConfigError
 from .schema import CNN_MODELS, CONDITIONS, SCHEMAS, coordinate_spec

@@ -80,8 +80,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..ert.model import ERTModel
 from ..errors import ConfigError
+from ..ert.model import ERTModel
 from .spec import QuantSpec
 
 

@@ -41,8 +41,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..ert.model import Cascade, ERTModel
 from ..errors import ConfigError, DatasetError
+from ..ert.model import Cascade, ERTModel
 from .specfile import SpecFile
 
 METHODS = ("vq", "dl")
@@ -145,7 +145,7 @@ class VQLeaves:
         return np.bincount(flat, minlength=faces * self.size).reshape(faces, self.size) \
             .astype(np.float64)
 
-    def with_basis(self, basis: np.ndarray) -> "VQLeaves":
+    def with_basis(self, basis: np.ndarray) -> VQLeaves:
         """A copy with the codebook replaced by ``basis`` (K, 2N)."""
         return VQLeaves(basis.astype(np.float32), self.index)
 
@@ -193,7 +193,7 @@ class DLLeaves:
         return np.bincount(flat, weights=val.reshape(-1),
                            minlength=faces * self.size).reshape(faces, self.size)
 
-    def with_basis(self, basis: np.ndarray) -> "DLLeaves":
+    def with_basis(self, basis: np.ndarray) -> DLLeaves:
         """A copy with the dictionary replaced by ``basis.T`` (basis: (L, 2N))."""
         return DLLeaves(np.ascontiguousarray(basis.T, dtype=np.float32), self.atom_idx,
                         self.coefs)
@@ -247,7 +247,7 @@ class CompressedLeaves:
         return out
 
     def finetune(self, samples, spec: LeafCodebookSpec | dict | None = None, *,
-                 allow_outside: bool = False) -> "CompressedLeaves":
+                 allow_outside: bool = False) -> CompressedLeaves:
         """A copy fine-tuned on ``samples`` (an imglab XML path or FaceSamples) with the
         ``finetune_*`` settings of ``spec`` (default: this one's spec); the fit itself (the
         assignments and codes) is kept.  See the module notes."""

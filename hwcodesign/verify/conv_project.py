@@ -24,8 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..emit.hls_conv import (KIND, default_tb_inputs, export_conv_hls, read_tensors, render,
-                             template)
+from ..emit.hls_conv import KIND, default_tb_inputs, export_conv_hls, read_tensors, render, template
 from ..errors import ExportError, VerifyError
 from ..quantize.fixed_conv import ConvQuantSpec, FixedConv
 from .conv_emulator import ConvCounters, dense_fixed, emulate_conv, emulate_dense

@@ -192,7 +192,7 @@ class CsimResult:
         return (f"FAIL: {self.mismatches} of {self.expected.size} landmark values differ "
                 f"from the emulator (first: {first})")
 
-    def check(self) -> "CsimResult":
+    def check(self) -> CsimResult:
         """Raise VerifyError unless the kernel matched the emulator everywhere."""
         if not self.passed:
             raise VerifyError(f"{self.project_dir}: {self.summary()}")

@@ -150,8 +150,13 @@ def export_onnx_verified(recipe, out_path: str | os.PathLike, *, target, batch: 
     from ..cnn.stagewise import model_macs
     from ..cost import load_target
     from ..cost.gpu_roofline import graph_macs, roofline_onnx
-    from ..emit.onnx_cnn import (METADATA_KEY, build_cnn_model, export_cnn_onnx,
-                                 read_metadata, save_onnx)
+    from ..emit.onnx_cnn import (
+        METADATA_KEY,
+        build_cnn_model,
+        export_cnn_onnx,
+        read_metadata,
+        save_onnx,
+    )
 
     t = load_target(target)
     if t.kind != "gpu":
@@ -208,7 +213,7 @@ def _load(path: Path):
         raise VerifyError(f"{path}: no such ONNX file")
     try:
         return onnx.load(path)
-    except Exception as exc:  # noqa: BLE001 -- protobuf raises several types
+    except Exception as exc:
         raise ModelFormatError(f"{path}: not a readable ONNX model ({type(exc).__name__})") \
             from None
 

@@ -18,8 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cost import load_target
-from ..cost import HLSDesign, ModelDims, Widths, estimate
+from ..cost import HLSDesign, ModelDims, Widths, estimate, load_target
 from ..emit.hls_ert import export_hls
 from ..errors import ConfigError, VerifyError
 from ..quantize import FixedERT, QuantSpec

@@ -29,7 +29,7 @@ from hwcodesign.ert.model import random_model
 from hwcodesign.quantize import QuantSpec, quantize_ert
 from hwcodesign.resources import resolve_model
 from hwcodesign.verify.csim import KernelLibrary
-from hwcodesign.verify.emulator import emulate
+from hwcodesign.verify.ert_emulator import emulate
 
 KERNEL_GOAL, EMU_GOALS = 0.25, {"dlib-68": 300.0, "random 68x10x100x4x400": 5000.0}
 # --native's fastest build: on x86-64, 512-bit vectors for the 136-wide leaf-row adds (GCC

@@ -264,7 +264,7 @@ def cmd_export_hls(args) -> int:
     from .ert import load_dat
     from .quantize import QuantSpec, quantize_ert
     from .resources import resolve_model
-    from .verify.project import export_verified
+    from .verify.ert_project import export_verified
 
     spec = QuantSpec.load(args.quant) if args.quant else QuantSpec()
     target = load_target(args.target)
@@ -350,7 +350,7 @@ def cmd_export_onnx(args) -> int:
 
 def cmd_verify_onnx(args) -> int:
     from .verify.onnx_check import verify_onnx
-    from .verify.project import parse_budget
+    from .verify.report import parse_budget
 
     latency = parse_budget(args.latency_budget_ms, "--latency-budget-ms")
     macs = parse_budget(args.mac_budget, "--mac-budget")
@@ -363,7 +363,8 @@ def cmd_verify_onnx(args) -> int:
 
 
 def cmd_verify(args) -> int:
-    from .verify.project import parse_budget, verify_project
+    from .verify.ert_project import verify_project
+    from .verify.report import parse_budget
 
     if str(args.project).endswith(".onnx"):
         return cmd_verify_onnx(args)

@@ -125,7 +125,7 @@ def _export_verified():
     try:  # after the restructuring: the flows live in hwcodesign.pipeline
         from hwcodesign.pipeline import export_verified
     except ImportError:
-        from hwcodesign.verify.project import export_verified
+        from hwcodesign.verify.ert_project import export_verified
     return export_verified
 
 

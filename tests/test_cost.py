@@ -31,8 +31,8 @@ FPGAS = ["alveo-u250", "kv260", "ultra96v2", "zcu102", "zcu104"]
 GPUS = ["jetson-agx-orin", "jetson-orin-nano", "jetson-tx2", "jetson-xavier-nx"]
 #: dlib's 68-point model shape: 15 cascades of 500 trees of depth 4, pool 400
 DLIB68 = ModelDims(68, [(500, 4, 400)] * 15)
-#: the module (``hwcodesign.cost.estimate`` as an attribute is the function)
-est_mod = importlib.import_module("hwcodesign.cost.estimate")
+#: the module (``hwcodesign.cost.ert_estimate`` as an attribute is the function)
+est_mod = importlib.import_module("hwcodesign.cost.ert_estimate")
 
 
 # ----------------------------------------------------------------------------- targets
@@ -186,7 +186,7 @@ def test_operation_counts_widths_and_single_landmark():
 
 def test_operation_counts_equal_the_emulator_counters():
     np = pytest.importorskip("numpy")
-    pytest.importorskip("hwcodesign.verify.emulator")
+    pytest.importorskip("hwcodesign.verify.ert_emulator")
     from hwcodesign.ert import random_model
     from hwcodesign.quantize import quantize_ert
     from hwcodesign.verify import Counters, emulate

@@ -145,7 +145,7 @@ def test_trial_metrics_come_from_the_emulator_and_estimator(dlib_faces):
     from hwcodesign.ert.metrics import nme
     from hwcodesign.explore.objectives import ERTEvaluator
     from hwcodesign.quantize import QuantSpec, quantize_ert
-    from hwcodesign.verify.emulator import emulate, to_pixels
+    from hwcodesign.verify.ert_emulator import emulate, to_pixels
 
     data = _space(data={"train": str(dlib_faces / "training_with_face_landmarks.xml"),
                         "validation": str(dlib_faces / "testing_with_face_landmarks.xml")})

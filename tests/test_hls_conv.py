@@ -24,7 +24,7 @@ from hwcodesign.errors import ConfigError, ExportError, VerifyError
 from hwcodesign.quantize.fixed_conv import ConvQuantSpec, quantize_conv
 from hwcodesign.verify.conv_emulator import ConvCounters, emulate_conv, emulate_dense
 from hwcodesign.verify.conv_project import export_verified_conv, run_conv_testbench
-from hwcodesign.verify.project import verify_project
+from hwcodesign.verify.ert_project import verify_project
 
 needs_gxx = pytest.mark.skipif(shutil.which(os.environ.get("CXX") or "g++") is None,
                                reason="g++ is needed to compile the exported kernels")

@@ -19,7 +19,7 @@ from hwcodesign.errors import ConfigError, ExportError, VerifyError
 from hwcodesign.ert.model import random_model
 from hwcodesign.quantize import QuantSpec, quantize_ert
 from hwcodesign.verify import csim
-from hwcodesign.verify.emulator import emulate
+from hwcodesign.verify.ert_emulator import emulate
 
 pytestmark = pytest.mark.skipif(shutil.which(os.environ.get("CXX") or "g++") is None,
                                 reason="g++ is needed to compile the exported kernels")

@@ -153,7 +153,7 @@ def test_emulator_leaf_sums_are_exact_in_each_float_form(trees, magnitude, form)
     cascade's leaf bound; each gives the exact integer sums, also at the extremes."""
     from types import SimpleNamespace
 
-    from hwcodesign.verify import emulator
+    from hwcodesign.verify import ert_emulator as emulator
 
     rng = np.random.default_rng(trees)
     leaves = rng.integers(-magnitude, magnitude, size=(trees, 4, 6), endpoint=True)

@@ -5,7 +5,7 @@ of the ERT kernel (its inputs in :mod:`.ert_design`, the FPGA building blocks it
 
 from .conv_estimate import ConvDims, ConvEstimate, estimate_conv
 from .ert_design import HLSDesign, ModelDims, Widths
-from .estimate import Estimate, choose_leaf_storage, estimate, operation_counts, roofline
+from .ert_estimate import Estimate, choose_leaf_storage, estimate, operation_counts, roofline
 from .fpga_blocks import bram18_for, dsp_for, index_bits, index_bytes, uram_for
 from .gpu_roofline import RooflineReport, graph_macs, roofline_onnx
 from .targets import FPGATarget, GPUTarget, Target, list_targets, load_target

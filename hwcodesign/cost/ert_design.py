@@ -1,4 +1,4 @@
-"""The inputs of the ERT kernel's cost model (:func:`hwcodesign.cost.estimate`): the bit
+"""The inputs of the ERT kernel's cost model (:func:`hwcodesign.cost.ert_estimate`): the bit
 widths (:class:`Widths`), the model's sizes (:class:`ModelDims`) and the kernel's design
 choices (:class:`HLSDesign`), each validated with an error naming the field and its range."""
 

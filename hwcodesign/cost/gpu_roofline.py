@@ -21,7 +21,7 @@ names :mod:`hwcodesign.emit.onnx_cnn` writes) the graph gives
   ``int8``; index tensors 4 bytes (TensorRT's int32); shape arguments (Reshape shapes, Slice
   bounds, pads, axes) are not traffic.
 
-Each layer's time is then :func:`hwcodesign.cost.estimate.roofline` -- ``max(2 MACs / peak,
+Each layer's time is then :func:`hwcodesign.cost.ert_estimate.roofline` -- ``max(2 MACs / peak,
 bytes / bandwidth)`` with the target file's dense peak and DRAM bandwidth -- and the model's
 time is the sum over the layers (they run one after another).  Assumptions, stated with every
 report: dense peak rates of the GPU alone (no DLA, no sparsity), perfect overlap of compute
@@ -284,7 +284,7 @@ def roofline_onnx(proto, target, *, precision: str = "fp16",
                   fusion: str = "none") -> RooflineReport:
     """The per-layer roofline of a shape-inferred ONNX graph on a GPU ``target`` (name, path or
     GPUTarget); see the module notes for what is counted and assumed."""
-    from .estimate import roofline
+    from .ert_estimate import roofline
 
     layers = graph_layers(proto, precision=precision, fusion=fusion)
     rows = []

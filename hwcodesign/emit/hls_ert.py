@@ -1,5 +1,5 @@
 """The HLS emit stage of the fixed-point ERT: a Vitis HLS project that computes, bit for bit,
-what :func:`hwcodesign.verify.emulator.emulate` computes.
+what :func:`hwcodesign.verify.ert_emulator.emulate` computes.
 
 :func:`export_hls` fills the hand-written templates of ``hls_kernels/ert/`` (``{{name}}``
 placeholders, no template engine) and writes, atomically::

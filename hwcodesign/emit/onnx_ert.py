@@ -2,7 +2,7 @@
 :class:`~hwcodesign.quantize.FixedERT`), to run on onnxruntime's CPU or CUDA provider.
 
 The graph does what :class:`~hwcodesign.ert.ShapePredictor` (float) or
-:func:`~hwcodesign.verify.emulator.emulate` (fixed point) does, cascade by cascade and batched
+:func:`~hwcodesign.verify.ert_emulator.emulate` (fixed point) does, cascade by cascade and batched
 over the faces of one image, with standard ONNX ops only (opset 17 and later)::
 
     inputs   image      uint8 (H, W)   grey image, H and W dynamic

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ConfigError
-from ..verify.project import MAC_KEYS
+from ..verify.ert_project import MAC_KEYS
 from .space import SearchSpace, quant_fields, section
 
 #: estimator memories that hold working data, not model constants
@@ -172,7 +172,7 @@ class ERTEvaluator:
     def evaluate(self, config: dict, model=None) -> TrialOutcome:
         """Measure one configuration (``model``: an already trained ERTModel to reuse)."""
         from ..ert import ShapePredictor
-        from ..verify.emulator import Counters, emulate, to_pixels
+        from ..verify.ert_emulator import Counters, emulate, to_pixels
 
         check_design(config)
         design = hls_design(config)

@@ -2,7 +2,8 @@
 codebook convolution (:mod:`.fixed_conv`)."""
 
 from .fixed_conv import ConvQuantSpec, FixedConv, quantize_conv
-from .fixed_ert import FixedCascade, FixedERT, leaf_fracs, quantize_ert, sat, wrap
+from .fixed_ert import FixedCascade, FixedERT, leaf_fracs, quantize_ert
+from .scaling import sat, wrap
 from .spec import QuantSpec
 
 __all__ = ["ConvQuantSpec", "FixedCascade", "FixedConv", "FixedERT", "QuantSpec", "leaf_fracs",

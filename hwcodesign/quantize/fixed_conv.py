@@ -48,7 +48,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ConfigError
-from .fixed_ert import sat
+from .scaling import sat
 from .specfile import SpecFile
 
 #: allowed range (inclusive) of every integer field

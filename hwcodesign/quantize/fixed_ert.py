@@ -82,31 +82,8 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..ert.model import ERTModel
+from .scaling import fits, per_leaf_scales, quantize, sat
 from .spec import QuantSpec
-
-
-def sat(v: np.ndarray, bits: int) -> np.ndarray:
-    """Clamp int64 values to the ``bits``-bit signed range."""
-    lo, hi = -(1 << (bits - 1)), (1 << (bits - 1)) - 1
-    return np.clip(v, lo, hi)
-
-
-def wrap(v: np.ndarray, bits: int) -> np.ndarray:
-    """Keep the low ``bits`` bits of int64 values, as a two's-complement ``bits``-bit integer."""
-    if bits >= 64:
-        return v
-    half = np.int64(1) << np.int64(bits - 1)
-    mask = (np.int64(1) << np.int64(bits)) - np.int64(1)
-    return ((v + half) & mask) - half
-
-
-def _fits(v: np.ndarray, bits: int) -> bool:
-    lo, hi = -(1 << (bits - 1)), (1 << (bits - 1)) - 1
-    return v.size == 0 or (int(v.min()) >= lo and int(v.max()) <= hi)
-
-
-def _quantize(x: np.ndarray, frac: int) -> np.ndarray:
-    return np.rint(np.asarray(x, dtype=np.float64) * float(1 << frac)).astype(np.int64)
 
 
 @dataclass
@@ -202,30 +179,6 @@ def leaf_fracs(model: ERTModel, spec: QuantSpec) -> list[int]:
     return fracs
 
 
-def _per_leaf(leaves: np.ndarray, spec: QuantSpec) -> tuple[np.ndarray, np.ndarray, int]:
-    """Block floating point for one cascade's leaves (T, L, 2N): the cascade's Q frac F and,
-    per leaf vector, a mantissa of leaf_bits and a shift e < 2^leaf_exp_bits with value
-    mantissa << e at Q F.  Each leaf gets the most fractional bits (F - e) that hold its own
-    largest value; F is the most that every leaf can reach within the shift range, at most
-    shape_frac."""
-    limit = (1 << (spec.leaf_bits - 1)) - 1
-    max_exp = (1 << spec.leaf_exp_bits) - 1
-    peak = np.abs(leaves.astype(np.float64)).max(axis=2)                    # (T, L)
-    with np.errstate(divide="ignore"):
-        own = np.floor(np.log2((limit - 0.5) / peak))                    # +inf for zero leaves
-    own = np.minimum(own, spec.shape_frac)
-    # the float estimate may be off by one at a power of two: step down where it overflows
-    while True:
-        over = peak * np.exp2(own) > limit - 0.5
-        if not over.any():
-            break
-        own[over] -= 1
-    frac = int(min(spec.shape_frac, own.min() + max_exp)) if own.size else spec.shape_frac
-    exp = (frac - np.minimum(own, frac)).astype(np.int64)                  # 0 .. max_exp
-    mantissa = np.rint(leaves.astype(np.float64) * np.exp2(frac - exp)[:, :, None])
-    return mantissa.astype(np.int64), exp, frac
-
-
 def quantize_ert(model: ERTModel, spec: QuantSpec | None = None, *,
                  leaf_codebook=None) -> FixedERT:
     """Quantize a float model to the integers of ``spec``; raise ConfigError naming the field
@@ -236,9 +189,9 @@ def quantize_ert(model: ERTModel, spec: QuantSpec | None = None, *,
     codes = _leaf_codes(model, leaf_codebook, spec)
     s = spec.shape_frac
     mean = model.mean_shape.astype(np.float64)
-    mean_q = _quantize(mean, s)
-    fq = _quantize(mean - mean.mean(axis=0), spec.mean_frac)
-    if not _fits(mean_q, spec.shape_bits):
+    mean_q = quantize(mean, s)
+    fq = quantize(mean - mean.mean(axis=0), spec.mean_frac)
+    if not fits(mean_q, spec.shape_bits):
         raise ConfigError(f"quant spec: the mean shape does not fit shape_bits = "
                           f"{spec.shape_bits} at shape_frac = {s}")
     recip = 0
@@ -254,8 +207,8 @@ def quantize_ert(model: ERTModel, spec: QuantSpec | None = None, *,
     t_lo, t_hi = -(1 << (spec.threshold_bits - 1)), (1 << (spec.threshold_bits - 1)) - 1
     cascades = []
     for c, (cas, frac) in enumerate(zip(model.cascades, leaf_fracs(model, spec))):
-        deltas_q = _quantize(cas.deltas, spec.delta_frac)
-        if not _fits(deltas_q, spec.delta_bits):
+        deltas_q = quantize(cas.deltas, spec.delta_frac)
+        if not fits(deltas_q, spec.delta_bits):
             peak = float(np.abs(cas.deltas).max())
             raise ConfigError(f"quant spec: cascade {c} has a feature offset of {peak:.3f} box "
                               f"sizes, which delta_bits = {spec.delta_bits} at delta_frac = "
@@ -270,9 +223,9 @@ def quantize_ert(model: ERTModel, spec: QuantSpec | None = None, *,
         elif code is not None:   # DL: no leaf vectors; the increment arrives at Q S
             leaves_q, frac = np.zeros(cas.leaves.shape[:2] + (0,), np.int64), s
         elif spec.leaf_scale == "per_leaf":
-            leaves_q, leaf_exp, frac = _per_leaf(cas.leaves, spec)
+            leaves_q, leaf_exp, frac = per_leaf_scales(cas.leaves, spec)
         elif frac >= 0:
-            leaves_q = _quantize(cas.leaves, frac)
+            leaves_q = quantize(cas.leaves, frac)
         else:
             leaves_q = np.rint(cas.leaves.astype(np.float64) / float(1 << -frac)).astype(np.int64)
         cascades.append(FixedCascade(

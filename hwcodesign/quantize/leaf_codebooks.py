@@ -43,6 +43,7 @@ import numpy as np
 
 from ..errors import ConfigError, DatasetError
 from ..ert.model import Cascade, ERTModel
+from .scaling import most_frac, per_leaf_scales, to_fixed
 from .specfile import SpecFile
 
 METHODS = ("vq", "dl")
@@ -568,45 +569,22 @@ def _code_bound(codes_q: np.ndarray) -> int:
     return int(np.abs(codes_q).sum(axis=2).max(axis=1).sum()) if codes_q.size else 0
 
 
-def _to_fixed(x: np.ndarray, frac: int) -> np.ndarray:
-    """round(x * 2^frac) to nearest, half to even, also for frac < 0 (as fixed_ert rounds)."""
-    x = np.asarray(x, dtype=np.float64)
-    if frac >= 0:
-        return np.rint(x * float(1 << frac)).astype(np.int64)
-    return np.rint(x / float(1 << -frac)).astype(np.int64)
-
-
-def _most_frac(values: np.ndarray, bits: int, start: int, stop: int) -> int:
-    """The largest fraction in [stop, start] at which every value rounds into ``bits`` signed
-    bits (``stop`` if none does)."""
-    limit = (1 << (bits - 1)) - 1
-    peak = float(np.abs(values).max()) if values.size else 0.0
-    frac = start
-    while frac > stop and peak * 2.0 ** frac > limit - 0.5:
-        frac -= 1
-    return frac
-
-
 def _quantize_vq(cb: CompressedLeaves, spec) -> list[FixedVQLeaves]:
     """Codewords scaled as fixed_ert scales plain leaves, at ``codeword_bits``: per codeword
     shifts (block floating point) for ``per_leaf``, else the most fractional bits that hold the
     cascade's (or, ``per_model``, the model's) largest codeword, at most ``shape_frac``."""
-    from dataclasses import replace as _replace
-
-    from .fixed_ert import _per_leaf
-
-    as_leaves = _replace(spec, leaf_bits=spec.codeword_bits)
+    as_leaves = replace(spec, leaf_bits=spec.codeword_bits)
     if spec.leaf_scale == "per_leaf":
         out = []
         for c in cb.cascades:
-            mantissa, exp, frac = _per_leaf(c.codebook[None], as_leaves)
+            mantissa, exp, frac = per_leaf_scales(c.codebook[None], as_leaves)
             out.append(FixedVQLeaves(mantissa[0], exp[0], c.index.astype(np.int64), frac))
         return out
-    fracs = [_most_frac(c.codebook, spec.codeword_bits, spec.shape_frac, -spec.shape_frac)
+    fracs = [most_frac(c.codebook, spec.codeword_bits, spec.shape_frac, -spec.shape_frac)
              for c in cb.cascades]
     if spec.leaf_scale == "per_model":
         fracs = [min(fracs)] * len(fracs)
-    return [FixedVQLeaves(_to_fixed(c.codebook, f), None, c.index.astype(np.int64), f)
+    return [FixedVQLeaves(to_fixed(c.codebook, f), None, c.index.astype(np.int64), f)
             for c, f in zip(cb.cascades, fracs)]
 
 
@@ -619,14 +597,14 @@ def _quantize_dl(code: DLLeaves, spec, where: str) -> FixedDLLeaves:
     most that hold the largest in ``code_bits`` and keep the L-vector within ``code_acc_bits``;
     ``decode_shift`` in [0, 62]."""
     s = spec.shape_frac
-    atom_frac = _most_frac(code.atoms, spec.atom_bits, _MAX_ATOM_FRAC, -s)
-    atoms_q = _to_fixed(code.atoms, atom_frac)
-    code_frac = _most_frac(code.coefs, spec.code_bits, min(_MAX_CODE_FRAC, 62 + s - atom_frac),
+    atom_frac = most_frac(code.atoms, spec.atom_bits, _MAX_ATOM_FRAC, -s)
+    atoms_q = to_fixed(code.atoms, atom_frac)
+    code_frac = most_frac(code.coefs, spec.code_bits, min(_MAX_CODE_FRAC, 62 + s - atom_frac),
                            -s)
-    codes_q = _to_fixed(code.coefs, code_frac)
+    codes_q = to_fixed(code.coefs, code_frac)
     while _code_bound(codes_q).bit_length() + 1 > spec.code_acc_bits:
         code_frac -= 1
-        codes_q = _to_fixed(code.coefs, code_frac)
+        codes_q = to_fixed(code.coefs, code_frac)
     shift = atom_frac + code_frac - s
     if shift < 0:
         raise ConfigError(f"quant spec: {where}: atom_bits = {spec.atom_bits} and code_bits = "

@@ -2,7 +2,7 @@
 ERT, in one validated dataclass that loads from and saves to YAML.
 
 Fixed-point numbers are two's-complement integers v standing for v / 2^frac.  The spec is the
-single source of truth for the emulator (:mod:`hwcodesign.verify.emulator`) and the HLS kernel
+single source of truth for the emulator (:mod:`hwcodesign.verify.ert_emulator`) and the HLS kernel
 (:mod:`hwcodesign.emit`), which must agree bit for bit; see :mod:`hwcodesign.quantize.fixed_ert`
 for the arithmetic itself.
 """

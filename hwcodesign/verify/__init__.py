@@ -2,8 +2,9 @@
 ``verify`` of HLS projects and of ONNX files (:mod:`.onnx_check`, which needs onnxruntime)."""
 
 from .conv_emulator import ConvCounters, emulate_conv
-from .emulator import COUNTER_KEYS, Counters, emulate, to_pixels
-from .project import VerifyReport, export_verified, verify_project
+from .ert_emulator import COUNTER_KEYS, Counters, emulate, to_pixels
+from .ert_project import export_verified, verify_project
+from .report import Check, VerifyReport
 
-__all__ = ["COUNTER_KEYS", "ConvCounters", "Counters", "VerifyReport", "emulate",
+__all__ = ["COUNTER_KEYS", "Check", "ConvCounters", "Counters", "VerifyReport", "emulate",
            "emulate_conv", "export_verified", "to_pixels", "verify_project"]

@@ -22,7 +22,7 @@ import numpy as np
 
 from ..errors import VerifyError
 from ..quantize.fixed_conv import FixedConv, frac_for, quantize_values
-from ..quantize.fixed_ert import sat, wrap
+from ..quantize.scaling import sat, wrap
 
 CONV_COUNTER_KEYS = ("response_macs", "lambda_macs", "output_adds", "bytes_input",
                      "bytes_codebook", "bytes_lambda", "bytes_assign", "bytes_responses",

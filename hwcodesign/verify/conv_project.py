@@ -171,10 +171,10 @@ def formula_macs(layer: dict, structure: str) -> int:
 def verify_conv_project(project_dir, *, mac_budget: int | None = None,
                         latency_budget_ms: float | None = None, target: str | None = None):
     """Run every check on an exported conv project (see the module notes); a
-    :class:`~hwcodesign.verify.project.VerifyReport`.  Latency and resources come from
+    :class:`~hwcodesign.verify.ert_project.VerifyReport`.  Latency and resources come from
     :mod:`hwcodesign.cost.conv_estimate` for ``target`` (default: the one the export recorded);
     without a target, a latency budget is a failing check that says so, never ignored."""
-    from .project import Check, VerifyReport
+    from .report import Check, VerifyReport
 
     root, config = load_config(project_dir)
     try:

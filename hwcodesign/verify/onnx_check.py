@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError, ModelFormatError, VerifyError
-from .project import Check, VerifyReport
+from .report import Check, VerifyReport
 
 __all__ = ["FLOAT_TOLERANCE", "OnnxVerifyResult", "relative_error",
            "run_onnxruntime", "compare_with_torch", "cpu_int8_support", "export_onnx_verified",

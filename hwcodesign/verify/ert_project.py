@@ -13,17 +13,15 @@ Checks, each a row of the report (any failure makes the command exit non-zero):
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
 from pathlib import Path
-
-import numpy as np
 
 from ..cost import HLSDesign, ModelDims, Widths, estimate, load_target
 from ..emit.hls_ert import export_hls
-from ..errors import ConfigError, VerifyError
+from ..errors import VerifyError
 from ..quantize import FixedERT, QuantSpec
 from .csim import find_ap_types, read_project, run_testbench
-from .emulator import Counters, emulate
+from .ert_emulator import Counters, emulate
+from .report import Check, VerifyReport
 
 MAC_KEYS = ("transform_macs", "feature_macs", "output_macs", "decode_macs")
 
@@ -53,32 +51,6 @@ def export_verified(fixed: FixedERT, out_dir: str | os.PathLike, *, target, desi
                       "estimate": est.to_dict(),
                       **({"budgets": dict(budgets)} if budgets else {})})
     return path, est
-
-
-@dataclass
-class Check:
-    name: str
-    passed: bool
-    detail: str
-
-
-@dataclass
-class VerifyReport:
-    project: Path
-    checks: list[Check] = field(default_factory=list)
-    estimate: object = None
-
-    @property
-    def passed(self) -> bool:
-        return all(c.passed for c in self.checks)
-
-    def format_table(self) -> str:
-        width = max(len(c.name) for c in self.checks)
-        lines = [f"verify {self.project}"]
-        lines += [f"  {'PASS' if c.passed else 'FAIL'}  {c.name:<{width}}  {c.detail}"
-                  for c in self.checks]
-        lines.append("result: " + ("all checks passed" if self.passed else "FAILED"))
-        return "\n".join(lines)
 
 
 def verify_project(project_dir: str | os.PathLike, *, target: str | None = None,
@@ -149,16 +121,3 @@ def verify_project(project_dir: str | os.PathLike, *, target: str | None = None,
         "; ".join(violations) if violations else
         ", ".join(f"{k} {100 * v:.1f}%" for k, v in used.items())))
     return report
-
-
-def parse_budget(text: str | None, what: str) -> float | None:
-    """A positive number from the command line, or None."""
-    if text is None:
-        return None
-    try:
-        value = float(text)
-    except ValueError:
-        raise ConfigError(f"{what} must be a number, got {text!r}") from None
-    if not value > 0 or not np.isfinite(value):
-        raise ConfigError(f"{what} must be positive, got {text!r}")
-    return value

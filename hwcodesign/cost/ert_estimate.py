@@ -18,7 +18,7 @@ pool of P pixels and N landmarks:
 
 and once per face at the end 2N multiplies mapping the shape to image coordinates.
 :func:`operation_counts` counts these exactly as the bit-exact emulator's counters do
-(``hwcodesign.verify.emulator.COUNTER_KEYS`` plus ``output_macs``).  :func:`estimate`'s
+(``hwcodesign.verify.ert_emulator.COUNTER_KEYS`` plus ``output_macs``).  :func:`estimate`'s
 default :class:`HLSDesign` follows the structure of ``hls_kernels/ert/kernel.cpp.tmpl`` (one
 datapath per cascade, image read from DDR, trees walked then accumulated L at a time); the
 other settings describe variants of it.

@@ -16,7 +16,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..ert.predictor import FaceBatch
-from ..quantize.fixed_ert import FixedERT, sat, wrap
+from ..quantize.fixed_ert import FixedERT
+from ..quantize.scaling import sat, wrap
 
 COUNTER_KEYS = ("transform_macs", "feature_macs", "comparisons", "leaf_adds", "image_reads",
                 "bytes_image", "bytes_splits", "bytes_leaves", "bytes_leaf_exps", "bytes_pool")

@@ -24,9 +24,10 @@ from _common import best_of
 from torch import nn
 
 from hwcodesign.cnn.layers import CodebookConv2d
+from hwcodesign.pipeline import export_verified_conv
 from hwcodesign.quantize.fixed_conv import ConvQuantSpec, quantize_conv
 from hwcodesign.verify.conv_emulator import emulate_conv, emulate_dense
-from hwcodesign.verify.conv_project import ConvKernelLibrary, export_verified_conv
+from hwcodesign.verify.conv_project import ConvKernelLibrary
 
 GOAL = 0.5
 

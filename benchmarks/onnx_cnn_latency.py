@@ -63,14 +63,10 @@ def main(argv=None) -> int:
 
     import torch
 
+    from hwcodesign.cnn.assembly import ModelRecipe, accelerate_layers, build_cnn_model
     from hwcodesign.cnn.zoo import get_entry
     from hwcodesign.cost.gpu_roofline import graph_macs, roofline_onnx
-    from hwcodesign.emit.onnx_cnn import (
-        ModelRecipe,
-        accelerate_layers,
-        build_cnn_model,
-        export_cnn_onnx,
-    )
+    from hwcodesign.emit.onnx_cnn import export_cnn_onnx
     from hwcodesign.verify.onnx_check import compare_with_torch
 
     torch.set_num_threads(args.threads)

@@ -102,6 +102,7 @@ def _hash_tree(root: Path) -> dict[str, str]:
 def _export_ert(case: str, out: Path) -> None:
     from hwcodesign.cost import HLSDesign, load_target
     from hwcodesign.ert.model import random_model
+    from hwcodesign.pipeline import export_verified
     from hwcodesign.quantize import QuantSpec, quantize_ert
 
     model_kw, spec_kw, design_kw, book_kw = ERT_CASES[case]
@@ -115,35 +116,19 @@ def _export_ert(case: str, out: Path) -> None:
     fixed = quantize_ert(model, QuantSpec(**spec_kw), leaf_codebook=book)
     design_kw = dict(design_kw)
     ap_types = design_kw.pop("ap_types", False)
-    export_verified = _export_verified()
     export_verified(fixed, out, target=load_target("zcu104"), design=HLSDesign(**design_kw),
                     name=case, ap_types=ap_types, tb_faces=_faces(),
                     budgets={"latency_ms": 1.5})
 
 
-def _export_verified():
-    try:  # after the restructuring: the flows live in hwcodesign.pipeline
-        from hwcodesign.pipeline import export_verified
-    except ImportError:
-        from hwcodesign.verify.ert_project import export_verified
-    return export_verified
-
-
-def _export_verified_conv():
-    try:
-        from hwcodesign.pipeline import export_verified_conv
-    except ImportError:
-        from hwcodesign.verify.conv_project import export_verified_conv
-    return export_verified_conv
-
-
 def _export_conv(case: str, out: Path) -> None:
+    from hwcodesign.pipeline import export_verified_conv
     from hwcodesign.quantize.fixed_conv import ConvQuantSpec, quantize_conv
 
     layer_kw, size, spec_kw, structure = CONV_CASES[case]
     layer = _random_layer(seed=sorted(CONV_CASES).index(case), **layer_kw)
     fixed = quantize_conv(layer, ConvQuantSpec(**spec_kw))
-    _export_verified_conv()(fixed, out, input_size=size, structure=structure, name=case,
+    export_verified_conv(fixed, out, input_size=size, structure=structure, name=case,
                             extra_config={"target": {"name": "zcu104"}})
 
 
@@ -160,14 +145,8 @@ def _export_onnx(fixed_point: bool, out: Path) -> None:
 
 
 def _export_cnn_onnx(int8: bool, out: Path) -> None:
-    try:
-        from hwcodesign.pipeline import export_onnx_verified
-    except ImportError:
-        from hwcodesign.verify.onnx_check import export_onnx_verified
-    try:
-        from hwcodesign.cnn.assembly import ModelRecipe
-    except ImportError:
-        from hwcodesign.emit.onnx_cnn import ModelRecipe
+    from hwcodesign.cnn.assembly import ModelRecipe
+    from hwcodesign.pipeline import export_onnx_verified
 
     out.mkdir(parents=True)
     calib = None

@@ -15,15 +15,16 @@ import pytest
 import torch
 from torch import nn
 
+from hwcodesign.cli.cnn import Macs
 from hwcodesign.cnn import macs as M
 from hwcodesign.cnn.macs import (
     LayerCost,
     accelerated_total,
     acceleration_sweep,
-    cli_macs,
     format_table,
     layer_table,
     parse_accelerate_spec,
+    report_macs,
     resolve_ratios,
     select,
     share,
@@ -367,24 +368,24 @@ def test_pv_rcnn_squeezedet_resnet_against_the_deliverable():
 
 
 # ------------------------------------------------------------------------------- the CLI
-def test_cli_macs_text_json_and_arguments(capsys):
-    text = cli_macs("pointpillars", "targeted=10", deconv="output")
+def test_macs_report_text_json_and_arguments(capsys):
+    text = report_macs("pointpillars", "targeted=10", deconv="output")
     assert "deblock3.deconv" in text and "28,085,059,584" in text
     assert "total acceleration 5.64x" in text and "rho=10: 5.6x [5.64x]" in text
     assert "share by type: conv 49.3% (19 layers), deconv 50.7% (3 layers)" in text
     assert "reproduce with --deconv" not in text
-    assert "reproduce with --deconv output" in cli_macs("pointpillars")
-    data = json.loads(cli_macs("mtcnn-onet", "conv2=4", as_json=True))
+    assert "reproduce with --deconv output" in report_macs("pointpillars")
+    data = json.loads(report_macs("mtcnn-onet", "conv2=4", as_json=True))
     assert data["total_macs"] == 12_909_952 and data["acceleration"]["ratios"] == {"conv2": 4}
     assert data["by_type"]["linear"]["layers"] == 4
-    small = cli_macs("mtcnn-pnet", input_shape="3,100,80")
+    small = report_macs("mtcnn-pnet", input_shape="3,100,80")
     assert "conv4_1" in small and "2x45x35" in small
 
     parser = argparse.ArgumentParser()
-    M.add_macs_arguments(parser)
+    Macs.add_arguments(parser)
     args = parser.parse_args(["squeezedet", "--accelerate", "fire*.expand*=8",
                               "--input-shape", "3x96x320"])
-    assert args.func is M.cmd_macs and args.func(args) == 0
+    assert Macs.run(args) == 0
     out = capsys.readouterr().out
     assert "input 3x96x320" in out and "fire11.expand3x3" in out
     for bad, message in ((("yolo",), "unknown zoo model"),
@@ -393,9 +394,9 @@ def test_cli_macs_text_json_and_arguments(capsys):
                          (("squeezedet", "--input-shape", "3,a"), "--input-shape"),
                          (("mtcnn-onet", "--input-shape", "3,24,24"), "cannot run on input")):
         with pytest.raises(ConfigError, match=message):
-            M.cmd_macs(parser.parse_args(list(bad)))
+            Macs.run(parser.parse_args(list(bad)))
     with pytest.raises(ConfigError, match="--deconv"):
-        cli_macs("squeezedet", deconv="zero")
+        report_macs("squeezedet", deconv="zero")
 
 
 # ------------------------------------------------------------------------------- MTCNN

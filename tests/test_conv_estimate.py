@@ -7,9 +7,9 @@ from test_hls_conv import needs_gxx, random_layer
 
 from hwcodesign.cost import bram18_for
 from hwcodesign.cost.conv_estimate import ADD_FILL, MAC_FILL, ConvDims, estimate_conv
+from hwcodesign.pipeline import export_verified_conv
 from hwcodesign.quantize.fixed_conv import ConvQuantSpec, quantize_conv
-from hwcodesign.verify.conv_project import export_verified_conv
-from hwcodesign.verify.ert_project import verify_project
+from hwcodesign.verify import verify_project
 
 
 def test_cycles_and_memories_by_hand():

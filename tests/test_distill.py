@@ -6,7 +6,6 @@ are asserted with a margin.
 
 from __future__ import annotations
 
-import argparse
 import re
 import shutil
 from pathlib import Path
@@ -23,7 +22,6 @@ from hwcodesign.ert.distill import (
     MIRROR_5,
     MIRROR_68,
     Augmentation,
-    add_distill_arguments,
     augment,
     distill,
     mirror_permutation,
@@ -428,18 +426,20 @@ def test_bad_options(teacher, src, tmp_path):
 
 
 def test_command_line_entry(teacher_path, src, tmp_path, capsys):
-    parser = add_distill_arguments(argparse.ArgumentParser(prog="distill"))
+    from hwcodesign.cli import build_parser
+
     out = tmp_path / "cli.xml"
-    args = parser.parse_args(["--teacher", str(teacher_path), "--images", str(src),
-                              "--out", str(out), "--detector", "hog", "--augment", "1",
-                              "--seed", "3"])
+    args = build_parser().parse_args(["data", "distill", "--teacher", str(teacher_path),
+                                      "--images", str(src), "--out", str(out), "--detector",
+                                      "hog", "--augment", "1", "--seed", "3"])
     assert args.func(args) == 0
     printed = capsys.readouterr()
     assert str(out) in printed.out and "blank.png" in printed.out
     assert "allow-outside" in printed.out and "[5/5]" in printed.err
     assert len(load_imglab(out, allow_outside=True)) > 13
     with pytest.raises(SystemExit):
-        parser.parse_args(["--teacher", "t", "--images", "i", "--out", "o", "--augment", "-2"])
+        build_parser().parse_args(["data", "distill", "--teacher", "t", "--images", "i",
+                                   "--out", "o", "--augment", "-2"])
     capsys.readouterr()
 
 

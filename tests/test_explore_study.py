@@ -106,6 +106,16 @@ def test_export_best_from_study_then_verify(two_worker_study, tmp_path, capsys):
     assert main(["export", "--from-study", str(out), "--trial", "999",
                  "--out", str(tmp_path / "p2")]) == 2
     assert "no trial 999" in capsys.readouterr().err
+    # 'export study' is the same export as --from-study, byte for byte
+    again = tmp_path / "again"
+    assert main(["export", "study", str(out), "--trial", "best", "--out", str(again)]) == 0
+    capsys.readouterr()
+    for path in proj.rglob("*"):
+        if path.is_file() and path.name not in ("hwcodesign.yaml", "explore_trial.json"):
+            assert (again / path.relative_to(proj)).read_bytes() == path.read_bytes(), path
+    assert main(["export", "study", str(out), "--out", str(again), "--from-study",
+                 str(out)]) == 2
+    assert "not both" in capsys.readouterr().err
 
 
 def _states(db: Path) -> list[tuple[int, str]]:

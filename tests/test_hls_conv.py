@@ -21,10 +21,11 @@ from hwcodesign.cnn.codebooks import Codebook, select_parameters
 from hwcodesign.cnn.layers import CodebookConv2d
 from hwcodesign.emit.hls_conv import export_conv_hls, kernel_identifier, read_tensors, write_tensors
 from hwcodesign.errors import ConfigError, ExportError, VerifyError
+from hwcodesign.pipeline import export_verified_conv
 from hwcodesign.quantize.fixed_conv import ConvQuantSpec, quantize_conv
+from hwcodesign.verify import verify_project
 from hwcodesign.verify.conv_emulator import ConvCounters, emulate_conv, emulate_dense
-from hwcodesign.verify.conv_project import export_verified_conv, run_conv_testbench
-from hwcodesign.verify.ert_project import verify_project
+from hwcodesign.verify.conv_project import run_conv_testbench
 
 needs_gxx = pytest.mark.skipif(shutil.which(os.environ.get("CXX") or "g++") is None,
                                reason="g++ is needed to compile the exported kernels")

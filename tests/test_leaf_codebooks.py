@@ -445,8 +445,9 @@ def test_exported_codebook_project_verifies(tmp_path, method):
     import yaml
 
     from hwcodesign.cost import HLSDesign, load_target
+    from hwcodesign.pipeline import export_verified
     from hwcodesign.quantize import quantize_ert
-    from hwcodesign.verify.ert_project import export_verified, verify_project
+    from hwcodesign.verify import verify_project
 
     model = random_model(30, n_landmarks=5, n_cascades=2, n_trees=12, depth=3, pool_size=10)
     spec = LeafCodebookSpec(method=method, codewords=10, atoms=6, nonzeros=2, dl_iterations=2)

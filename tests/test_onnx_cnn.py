@@ -13,18 +13,17 @@ pytest.importorskip("onnxruntime")
 from torch import nn  # noqa: E402
 
 from hwcodesign.cli import main  # noqa: E402
+from hwcodesign.cnn.assembly import (  # noqa: E402
+    ModelRecipe,
+    accelerate_layers,
+    build_cnn_model,
+)
 from hwcodesign.cnn.codebooks import Codebook, select_parameters  # noqa: E402
 from hwcodesign.cnn.layers import CodebookConv2d, CodebookConvTranspose2d, CodebookLinear  # noqa: E402
 from hwcodesign.cnn.stagewise import model_macs  # noqa: E402
 from hwcodesign.cnn.zoo import get_entry  # noqa: E402
 from hwcodesign.cost.gpu_roofline import graph_layers, graph_macs, roofline_onnx  # noqa: E402
-from hwcodesign.emit.onnx_cnn import (  # noqa: E402
-    ModelRecipe,
-    accelerate_layers,
-    build_cnn_model,
-    export_cnn_onnx,
-    read_metadata,
-)
+from hwcodesign.emit.onnx_cnn import export_cnn_onnx, read_metadata  # noqa: E402
 from hwcodesign.errors import ConfigError, DatasetError, ExportError, ModelFormatError  # noqa: E402
 from hwcodesign.verify.onnx_check import (  # noqa: E402
     compare_with_torch,

@@ -72,7 +72,8 @@ def test_tampered_projects_fail(dlib_model_path, tmp_path, capsys):
     assert code == 1 and "FAIL  cost = counts" in text and "leaf_adds" in text
     config_path.write_text("kind: something else\n")
     assert main(["verify", str(out)]) == 2
-    assert "not an ERT HLS project" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "not a project written by hwcodesign export" in err and "'something else'" in err
     assert main(["verify", str(tmp_path / "nothing")]) == 2
 
 

@@ -37,7 +37,8 @@ from torch import nn
 from ..errors import ConfigError
 from .codebooks import Codebook, fit_codebook, select_parameters
 
-__all__ = ["CodebookConv2d", "CodebookConvTranspose2d", "CodebookLinear", "canonical_weight"]
+__all__ = ["CodebookConv2d", "CodebookConvTranspose2d", "CodebookLinear", "canonical_weight",
+           "codebook_class", "replace_module"]
 
 
 def canonical_weight(layer: nn.Module) -> np.ndarray:
@@ -424,3 +425,22 @@ class CodebookLinear(_CodebookLayer):
         layer = nn.Linear(self.in_channels, self.out_channels, bias=self.bias is not None,
                           dtype=self.representatives().dtype)
         return self._filled(layer)
+
+
+def codebook_class(layer: nn.Module):
+    """The codebook layer class that replaces a dense ``layer`` (Conv2d, ConvTranspose2d,
+    Linear), or None for any other module."""
+    if isinstance(layer, nn.ConvTranspose2d):
+        return CodebookConvTranspose2d
+    if isinstance(layer, nn.Conv2d):
+        return CodebookConv2d
+    if isinstance(layer, nn.Linear):
+        return CodebookLinear
+    return None
+
+
+def replace_module(model: nn.Module, name: str, new: nn.Module) -> None:
+    """Put ``new`` in place of ``model``'s submodule at the dotted path ``name``."""
+    parent_name, _, leaf = name.rpartition(".")
+    parent = model.get_submodule(parent_name) if parent_name else model
+    setattr(parent, leaf, new)

@@ -38,7 +38,6 @@ Acceleration spec (``hwcodesign macs MODEL --accelerate SPEC``): comma-separated
 
 from __future__ import annotations
 
-import argparse
 import fnmatch
 import json
 import math
@@ -54,8 +53,7 @@ if TYPE_CHECKING:  # torch is imported lazily: the CLI imports this module to bu
 __all__ = [
     "LayerCost", "MacSummary", "Acceleration", "MODEL_NAMES", "LAYER_TYPES",
     "layer_table", "summarize", "select", "share", "parse_accelerate_spec", "resolve_ratios",
-    "accelerated_total", "acceleration_sweep", "format_table", "cli_macs",
-    "add_macs_arguments", "cmd_macs",
+    "accelerated_total", "acceleration_sweep", "format_table", "report_macs",
 ]
 
 #: the zoo's model names (kept here, torch-free, for the CLI's help; equal to ``tuple(ZOO)``)
@@ -434,11 +432,21 @@ def _macs_report(model_name: str, accelerate_spec: str | None, input_shape, deco
     except RuntimeError as exc:  # a shape the network cannot take
         raise ConfigError(f"{entry.name} cannot run on input {_dims(shape)}: "
                           f"{str(exc).splitlines()[0]}") from None
+    model_params = sum(p.numel() for p in model.parameters())
+    out, data = _table_lines(entry, table, shape, deconv, ratios, model_params)
+    if ratios is not None:
+        lines, data["acceleration"] = _acceleration_lines(entry, table, ratios, accelerate_spec)
+        out += lines
+    if entry.reported is not None:
+        out += _deliverable_lines(entry, table, deconv, model_params)
+    return out, data
+
+
+def _table_lines(entry, table, shape, deconv: str, ratios, model_params: int):
+    """The per-layer table and the shares by layer type, part and targeted layers."""
     summary = summarize(table)
     by_layer = None if ratios is None else resolve_ratios(table, ratios,
                                                           targeted=entry.targeted)
-    model_params = sum(p.numel() for p in model.parameters())
-
     out = [f"{entry.name}: {entry.description}",
            f"input {_dims(shape)} (one sample); transposed convs counted by their "
            f"{deconv} pixels" + (" (thop's rule)" if deconv == "output" else ""),
@@ -468,61 +476,67 @@ def _macs_report(model_name: str, accelerate_spec: str | None, input_shape, deco
                      "share": share(table, entry.targeted)},
         "layers": [asdict(r) for r in table],
     }
-
-    if ratios is not None:
-        acc = accelerated_total(table, ratios, targeted=entry.targeted)
-        out.append(f"accelerated ({accelerate_spec}): {_n(len(acc.ratios), 'layer')} holding "
-                   f"{100 * acc.targeted_share:.1f}% of the MACs; {_g(acc.original_macs)} -> "
-                   f"{_g(acc.accelerated_macs)}: total acceleration {acc.acceleration:.2f}x "
-                   f"({100 * acc.reduction:.1f}% fewer MACs)")
-        data["acceleration"] = {"spec": accelerate_spec, "ratios": acc.ratios,
-                                "accelerated_macs": acc.accelerated_macs,
-                                "acceleration": acc.acceleration, "reduction": acc.reduction,
-                                "targeted_share": acc.targeted_share, "parts": {}}
-        for part, patterns in entry.parts.items():
-            if not any(r.name in acc.ratios for r in select(table, patterns)):
-                continue
-            p = accelerated_total(table, ratios, targeted=entry.targeted, scope=patterns)
-            out.append(f"  part {part!r}: {_g(p.original_macs)} -> {_g(p.accelerated_macs)}: "
-                       f"{p.acceleration:.2f}x ({100 * p.reduction:.1f}% fewer)")
-            data["acceleration"]["parts"][part] = {"acceleration": p.acceleration,
-                                                   "reduction": p.reduction}
-
-    rep = entry.reported
-    if rep is not None:
-        out += ["", f"the deliverable ({rep.source}), ours in brackets:"]
-        if rep.total_macs is not None:
-            scope = "" if rep.total_macs_scope == "model" else f" ({rep.total_macs_scope})"
-            out.append(f"  total {rep.total_macs / 1e9:.3f} G MACs{scope} "
-                       f"[{summary.total_macs / 1e9:.3f} G]")
-        if rep.params is not None:
-            out.append(f"  params {rep.params / 1e6:.3f} M [{model_params / 1e6:.3f} M]")
-        for s in rep.shares:
-            ours = share(table, entry.patterns(s.part),
-                         None if s.of is None else entry.patterns(s.of))
-            out.append(f"  {s.what}: {100 * s.value:.1f}% [{100 * ours:.1f}%]")
-        for curve in rep.curves:
-            scope = None if curve.part is None else entry.patterns(curve.part)
-            where = "total" if curve.part is None else f"part {curve.part!r}"
-            cells = []
-            for rho, value in curve.values.items():
-                a = accelerated_total(table, {"targeted": rho}, targeted=entry.targeted,
-                                      scope=scope)
-                if curve.kind == "acceleration":
-                    cells.append(f"rho={rho:g}: {value:.1f}x [{a.acceleration:.2f}x]")
-                else:
-                    cells.append(f"rho={rho:g}: {100 * value:.0f}% [{100 * a.reduction:.1f}%]")
-            out.append(f"  {where} {curve.kind} of the targeted layers: " + ", ".join(cells))
-        if rep.deconv and rep.deconv != deconv:
-            out.append(f"  (the deliverable's figures reproduce with --deconv {rep.deconv})")
-        if rep.note:
-            out.append(f"  note: {rep.note}")
     return out, data
 
 
-def cli_macs(model_name: str, accelerate_spec: str | None = None, *,
-             input_shape: str | Sequence[int] | None = None, deconv: str = "input",
-             as_json: bool = False) -> str:
+def _acceleration_lines(entry, table, ratios, accelerate_spec: str):
+    """The total acceleration of ``ratios`` and of each part it touches: (lines, JSON)."""
+    acc = accelerated_total(table, ratios, targeted=entry.targeted)
+    out = [f"accelerated ({accelerate_spec}): {_n(len(acc.ratios), 'layer')} holding "
+           f"{100 * acc.targeted_share:.1f}% of the MACs; {_g(acc.original_macs)} -> "
+           f"{_g(acc.accelerated_macs)}: total acceleration {acc.acceleration:.2f}x "
+           f"({100 * acc.reduction:.1f}% fewer MACs)"]
+    data = {"spec": accelerate_spec, "ratios": acc.ratios,
+            "accelerated_macs": acc.accelerated_macs,
+            "acceleration": acc.acceleration, "reduction": acc.reduction,
+            "targeted_share": acc.targeted_share, "parts": {}}
+    for part, patterns in entry.parts.items():
+        if not any(r.name in acc.ratios for r in select(table, patterns)):
+            continue
+        p = accelerated_total(table, ratios, targeted=entry.targeted, scope=patterns)
+        out.append(f"  part {part!r}: {_g(p.original_macs)} -> {_g(p.accelerated_macs)}: "
+                   f"{p.acceleration:.2f}x ({100 * p.reduction:.1f}% fewer)")
+        data["parts"][part] = {"acceleration": p.acceleration, "reduction": p.reduction}
+    return out, data
+
+
+def _deliverable_lines(entry, table, deconv: str, model_params: int) -> list[str]:
+    """The deliverable's reported figures for ``entry``, ours in brackets."""
+    rep = entry.reported
+    summary = summarize(table)
+    out = ["", f"the deliverable ({rep.source}), ours in brackets:"]
+    if rep.total_macs is not None:
+        scope = "" if rep.total_macs_scope == "model" else f" ({rep.total_macs_scope})"
+        out.append(f"  total {rep.total_macs / 1e9:.3f} G MACs{scope} "
+                   f"[{summary.total_macs / 1e9:.3f} G]")
+    if rep.params is not None:
+        out.append(f"  params {rep.params / 1e6:.3f} M [{model_params / 1e6:.3f} M]")
+    for s in rep.shares:
+        ours = share(table, entry.patterns(s.part),
+                     None if s.of is None else entry.patterns(s.of))
+        out.append(f"  {s.what}: {100 * s.value:.1f}% [{100 * ours:.1f}%]")
+    for curve in rep.curves:
+        scope = None if curve.part is None else entry.patterns(curve.part)
+        where = "total" if curve.part is None else f"part {curve.part!r}"
+        cells = []
+        for rho, value in curve.values.items():
+            a = accelerated_total(table, {"targeted": rho}, targeted=entry.targeted,
+                                  scope=scope)
+            if curve.kind == "acceleration":
+                cells.append(f"rho={rho:g}: {value:.1f}x [{a.acceleration:.2f}x]")
+            else:
+                cells.append(f"rho={rho:g}: {100 * value:.0f}% [{100 * a.reduction:.1f}%]")
+        out.append(f"  {where} {curve.kind} of the targeted layers: " + ", ".join(cells))
+    if rep.deconv and rep.deconv != deconv:
+        out.append(f"  (the deliverable's figures reproduce with --deconv {rep.deconv})")
+    if rep.note:
+        out.append(f"  note: {rep.note}")
+    return out
+
+
+def report_macs(model_name: str, accelerate_spec: str | None = None, *,
+                input_shape: str | Sequence[int] | None = None, deconv: str = "input",
+                as_json: bool = False) -> str:
     """What ``hwcodesign macs MODEL [--accelerate SPEC]`` prints.
 
     The per-layer table of the zoo model (built on the meta device: no memory, no compute)
@@ -537,33 +551,3 @@ def cli_macs(model_name: str, accelerate_spec: str | None = None, *,
     if as_json:
         return json.dumps(data, indent=2)
     return "\n".join(lines)
-
-
-def add_macs_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """Add the ``macs`` options to ``parser`` and set ``func=cmd_macs`` on it."""
-    parser.add_argument("model", metavar="MODEL",
-                        help=f"zoo model: {', '.join(MODEL_NAMES)}")
-    parser.add_argument("--accelerate", metavar="SPEC",
-                        help="divide layers' MACs by rho: comma-separated KEY=RHO, KEY a layer "
-                             "name, an fnmatch pattern or 'targeted' (the layers the "
-                             "deliverable accelerates), e.g. 'targeted=10' or "
-                             "'conv*=10,fire*=8'; later keys win")
-    parser.add_argument("--input-shape", metavar="C,H,W",
-                        help="one sample's input shape (default: the model's, e.g. "
-                             "3,384,1248 for squeezedet)")
-    parser.add_argument("--deconv", choices=DECONV_CONVENTIONS, default="input",
-                        help="count a transposed conv by its input pixels (default, no "
-                             "multiplications by inserted zeros) or by its output pixels "
-                             "(thop's rule, the deliverable's)")
-    parser.add_argument("--json", action="store_true", help="print JSON instead of text")
-    parser.set_defaults(func=cmd_macs)
-    return parser
-
-
-def cmd_macs(args) -> int:
-    """``hwcodesign macs``: print :func:`cli_macs`."""
-    print(cli_macs(args.model, getattr(args, "accelerate", None),
-                   input_shape=getattr(args, "input_shape", None),
-                   deconv=getattr(args, "deconv", "input"),
-                   as_json=bool(getattr(args, "json", False))))
-    return 0

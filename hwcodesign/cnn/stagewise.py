@@ -34,25 +34,19 @@ from torch import nn
 from .._io import atomic_write_bytes, atomic_write_text
 from ..errors import ConfigError, ModelFormatError
 from .codebooks import Codebook, CodebookParams, select_parameters
-from .layers import CodebookConv2d, CodebookConvTranspose2d, CodebookLinear, _CodebookLayer
+from .layers import (
+    _CodebookLayer,
+    codebook_class,
+    replace_module,
+)
 from .macs import layer_table
 
 __all__ = ["StageRow", "StageReport", "StagewiseCompressor", "model_macs", "default_stages",
-           "plot_reports", "cmd_compress", "read_checkpoint", "checkpoint_codebook",
+           "plot_reports", "read_checkpoint", "checkpoint_codebook",
            "load_checkpoint"]
 
 CHECKPOINT_VERSION = 1
 _CODEBOOK_FIELDS = ("assignments", "codewords", "atoms", "lam_index", "lam_value")
-
-
-def _codebook_class(layer: nn.Module):
-    if isinstance(layer, nn.ConvTranspose2d):
-        return CodebookConvTranspose2d
-    if isinstance(layer, nn.Conv2d):
-        return CodebookConv2d
-    if isinstance(layer, nn.Linear):
-        return CodebookLinear
-    return None
 
 
 def _layer_dims(layer: nn.Module) -> tuple[int, int, tuple[int, int]]:
@@ -62,12 +56,6 @@ def _layer_dims(layer: nn.Module) -> tuple[int, int, tuple[int, int]]:
     if isinstance(layer, nn.ConvTranspose2d):
         return layer.out_channels, layer.in_channels, tuple(layer.kernel_size)
     return layer.out_channels, layer.in_channels, tuple(layer.kernel_size)
-
-
-def _set_module(model: nn.Module, name: str, new: nn.Module) -> None:
-    parent_name, _, leaf = name.rpartition(".")
-    parent = model.get_submodule(parent_name) if parent_name else model
-    setattr(parent, leaf, new)
 
 
 # ----------------------------------------------------------------------------- MACs
@@ -336,7 +324,7 @@ class StagewiseCompressor:
                 raise ConfigError(f"stage {i} is empty: give at least one layer name")
             for name in stage:
                 if not isinstance(name, str) or name not in modules or not name:
-                    dense = [n for n, mod in modules.items() if _codebook_class(mod)]
+                    dense = [n for n, mod in modules.items() if codebook_class(mod)]
                     raise ConfigError(f"stage {i}: no layer named {name!r} in the model "
                                       f"(layers: {', '.join(dense[:12])}"
                                       f"{', ...' if len(dense) > 12 else ''})")
@@ -344,7 +332,7 @@ class StagewiseCompressor:
                     raise ConfigError(f"stage {i}: layer {name!r} appears in more than one "
                                       "stage")
                 layer = modules[name]
-                if _codebook_class(layer) is None:
+                if codebook_class(layer) is None:
                     raise ConfigError(f"stage {i}: {name!r} is a {type(layer).__name__}, not "
                                       "a Conv2d, ConvTranspose2d or Linear layer")
                 try:
@@ -386,7 +374,7 @@ class StagewiseCompressor:
     @staticmethod
     def _rebuild(dense: nn.Module, record_meta: dict, arrays: dict) -> _CodebookLayer:
         book = checkpoint_codebook(record_meta, arrays)
-        cls = _codebook_class(dense)
+        cls = codebook_class(dense)
         bias = None if dense.bias is None else dense.bias.detach()
         return cls(book, bias, dtype=dense.weight.dtype, **cls._geometry(dense))
 
@@ -428,45 +416,16 @@ class StagewiseCompressor:
         input_shape = tuple(int(d) for d in input_shape)
         config = self.config(stages)
         books: dict[str, dict] = {}
-        modules = dict(model.named_modules())
-
         state = self._load()
         if state is not None:
-            meta = state["meta"]
-            report = StageReport.from_dict(meta["report"])
-            done = len(report.rows) - 1
-            old = dict(report.config)
-            new = dict(config)
-            old_stages, new_stages = old.pop("stages"), new.pop("stages")
-            if old != new or old_stages[:done] != new_stages[:done]:
-                raise ConfigError(f"{self.checkpoint_dir}: the checkpoint was written by a "
-                                  f"different configuration ({old}, stages {old_stages[:done]})"
-                                  "; use another checkpoint directory")
-            for name, rec in meta["codebooks"].items():
-                if name not in modules:
-                    raise ModelFormatError(f"checkpoint codebook layer {name!r} is not in the "
-                                           "model")
-                layer = self._rebuild(modules[name], rec, state["codebooks"][name])
-                _set_module(model, name, layer)
-                books[name] = {"arrays": state["codebooks"][name], "meta": rec}
-            try:
-                model.load_state_dict(state["model"])
-            except RuntimeError as exc:
-                raise ModelFormatError(f"checkpoint does not fit the model: {exc}") from None
-            for name in books:
-                model.get_submodule(name).requires_grad_(False)
-            report.config = config
-            report.skipped = skipped
-            report.resumed_stages = done
-            self._log(f"resumed after stage {done} from {self.checkpoint_dir}")
+            report = self._resume(model, state, config, skipped, books)
         else:
             model.eval()
-            macs, per_layer = model_macs(model, input_shape)
+            macs, _ = model_macs(model, input_shape)
             report = StageReport(self.method, config, skipped=skipped)
             report.rows.append(StageRow(0, [], float(eval_fn(model)), macs, 1.0))
             self._log(f"stage 0 (original): accuracy {report.rows[0].accuracy:.4f}, "
                       f"MACs {macs:,}")
-        original_macs = report.rows[0].macs
 
         bar = None
         if self.progress:
@@ -477,42 +436,81 @@ class StagewiseCompressor:
         for index in range(len(report.rows), len(stages) + 1):
             if max_stages is not None and index > max_stages:
                 break
-            names = stages[index - 1]
-            _, before = model_macs(model, input_shape)
-            rhos = {}
-            for j, name in enumerate(names):
-                dense = model.get_submodule(name)
-                cls = _codebook_class(dense)
-                rho = self.ratio_for(name)
-                extra = {} if self.method == "vq" else {"c": self.c, "alpha": self.alpha}
-                layer = cls.from_dense(dense, self.method, ratio=rho,
-                                       subspace_dim=self.subspace_dim,
-                                       seed=self.seed + 7919 * index + j, n_init=self.n_init,
-                                       max_iter=self.max_iter, **extra)
-                layer.requires_grad_(False)
-                _set_module(model, name, layer)
-                books[name] = self._book_record(layer, cls._geometry(dense))
-                rhos[name] = float(layer.params.rho)
-            self._finetune(model, train_loader, index)
-            macs, after = model_macs(model, input_shape)
-            acc = float(eval_fn(model))
-            report.rows.append(StageRow(
-                index, list(names), acc, macs, original_macs / macs,
-                layer_macs_before={n: before[n] for n in names},
-                layer_macs_after={n: after[n] for n in names}, rho=rhos))
-            self._log(f"stage {index}/{len(stages)} ({', '.join(names)}): accuracy {acc:.4f}, "
-                      f"MACs {macs:,} ({original_macs / macs:.3f}x)")
+            row = self._stage(model, index, stages[index - 1], books, train_loader, eval_fn,
+                              input_shape, report.rows[0].macs)
+            report.rows.append(row)
+            self._log(f"stage {index}/{len(stages)} ({', '.join(row.layers)}): accuracy "
+                      f"{row.accuracy:.4f}, MACs {row.macs:,} ({row.acceleration:.3f}x)")
             self._save(model, report, books)
             if bar is not None:
-                bar.set_postfix_str(f"accuracy {acc:.3f}, {original_macs / macs:.2f}x")
+                bar.set_postfix_str(f"accuracy {row.accuracy:.3f}, {row.acceleration:.2f}x")
                 bar.update(1)
         if bar is not None:
             bar.close()
         return report
 
+    def _resume(self, model: nn.Module, state: dict, config: dict, skipped: dict,
+                books: dict) -> StageReport:
+        """Put the checkpoint's codebook layers and weights into ``model`` (recording them in
+        ``books``); the report of the stages done.  ConfigError if the checkpoint was written
+        by another configuration."""
+        meta = state["meta"]
+        report = StageReport.from_dict(meta["report"])
+        done = len(report.rows) - 1
+        old = dict(report.config)
+        new = dict(config)
+        old_stages, new_stages = old.pop("stages"), new.pop("stages")
+        if old != new or old_stages[:done] != new_stages[:done]:
+            raise ConfigError(f"{self.checkpoint_dir}: the checkpoint was written by a "
+                              f"different configuration ({old}, stages {old_stages[:done]})"
+                              "; use another checkpoint directory")
+        modules = dict(model.named_modules())
+        for name, rec in meta["codebooks"].items():
+            if name not in modules:
+                raise ModelFormatError(f"checkpoint codebook layer {name!r} is not in the "
+                                       "model")
+            layer = self._rebuild(modules[name], rec, state["codebooks"][name])
+            replace_module(model, name, layer)
+            books[name] = {"arrays": state["codebooks"][name], "meta": rec}
+        try:
+            model.load_state_dict(state["model"])
+        except RuntimeError as exc:
+            raise ModelFormatError(f"checkpoint does not fit the model: {exc}") from None
+        for name in books:
+            model.get_submodule(name).requires_grad_(False)
+        report.config = config
+        report.skipped = skipped
+        report.resumed_stages = done
+        self._log(f"resumed after stage {done} from {self.checkpoint_dir}")
+        return report
 
-# ----------------------------------------------------------------------------- CLI
-from .compress_cli import COMPRESS_MODELS  # noqa: E402
+    def _stage(self, model: nn.Module, index: int, names: Sequence[str], books: dict,
+               train_loader, eval_fn, input_shape, original_macs: int) -> StageRow:
+        """Stage ``index``: replace the layers ``names`` by codebook layers (frozen), fine-tune
+        the rest, measure; the stage's row."""
+        _, before = model_macs(model, input_shape)
+        rhos = {}
+        for j, name in enumerate(names):
+            dense = model.get_submodule(name)
+            cls = codebook_class(dense)
+            rho = self.ratio_for(name)
+            extra = {} if self.method == "vq" else {"c": self.c, "alpha": self.alpha}
+            layer = cls.from_dense(dense, self.method, ratio=rho,
+                                   subspace_dim=self.subspace_dim,
+                                   seed=self.seed + 7919 * index + j, n_init=self.n_init,
+                                   max_iter=self.max_iter, **extra)
+            layer.requires_grad_(False)
+            replace_module(model, name, layer)
+            books[name] = self._book_record(layer, cls._geometry(dense))
+            rhos[name] = float(layer.params.rho)
+        self._finetune(model, train_loader, index)
+        macs, after = model_macs(model, input_shape)
+        return StageRow(index, list(names), float(eval_fn(model)), macs, original_macs / macs,
+                        layer_macs_before={n: before[n] for n in names},
+                        layer_macs_after={n: after[n] for n in names}, rho=rhos)
+
+
+# ----------------------------------------------------------------------------- checkpoints
 
 
 def read_checkpoint(path) -> dict:
@@ -557,53 +555,10 @@ def load_checkpoint(model: nn.Module, path) -> nn.Module:
         for name, rec in state["meta"]["codebooks"].items():
             if name not in modules:
                 raise ModelFormatError(f"{path}: codebook layer {name!r} is not in the model")
-            _set_module(model, name, StagewiseCompressor._rebuild(
+            replace_module(model, name, StagewiseCompressor._rebuild(
                 modules[name], rec, state["codebooks"][name]))
         model.load_state_dict(state["model"])
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:
         raise ModelFormatError(f"{path} does not fit the model: "
                                f"{' '.join(str(exc).split())[:300]}") from None
     return model.eval()
-
-
-def _parse_stages(items: Sequence[str] | None):
-    if not items:
-        return None
-    stages = []
-    for item in items:
-        names = [n.strip() for n in item.split(",")]
-        if not all(names):
-            raise ConfigError(f"stage {item!r} has an empty layer name (give NAME[,NAME...])")
-        stages.append(names)
-    return stages
-
-
-def cmd_compress(args) -> int:
-    """``hwcodesign compress``: train the model, accelerate it stage-wise, print the table."""
-    from .digits import digits_loaders, evaluate, train_digits_net
-    from .macs import parse_accelerate_spec
-
-    if args.model != "digits":
-        raise ConfigError(f"compress supports {', '.join(COMPRESS_MODELS)}, got {args.model!r}")
-    ratio: float | dict = args.ratio
-    if args.per_layer:
-        ratio = {"*": args.ratio, **parse_accelerate_spec(args.per_layer)}
-    stages = _parse_stages(args.stages)
-    kwargs = {}
-    if args.method == "dl":
-        kwargs = {"c": args.c, "alpha": args.alpha}
-    elif args.c is not None or args.alpha is not None:
-        raise ConfigError("--c and --alpha apply to --method dl only")
-    comp = StagewiseCompressor(args.method, ratio, subspace_dim=args.subspace_dim,
-                               finetune_epochs=args.finetune_epochs, lr=args.lr,
-                               seed=args.seed, checkpoint_dir=args.checkpoint,
-                               progress=not args.quiet, **kwargs)
-    model, _ = train_digits_net(args.train_epochs, args.seed)
-    train_loader, test_loader = digits_loaders(seed=args.seed)
-    report = comp.run(model, stages, train_loader, lambda m: evaluate(m, test_loader))
-    print(report.format_table())
-    if args.json:
-        atomic_write_text(args.json, report.to_json())
-    if args.plot:
-        report.plot(args.plot)
-    return 0

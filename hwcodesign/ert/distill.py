@@ -19,7 +19,6 @@ horizontal flip maps ``x`` to ``W - 1 - x``.
 
 from __future__ import annotations
 
-import argparse
 import math
 import numbers
 import os
@@ -45,9 +44,7 @@ __all__ = [
     "MIRROR_68",
     "Augmentation",
     "DistillReport",
-    "add_distill_arguments",
     "augment",
-    "cmd_distill",
     "distill",
     "mirror_permutation",
 ]
@@ -533,52 +530,3 @@ def _commit(samples, out_xml: Path, tmp_dir: Path | None, replace: Path | None, 
         raise
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
-
-
-# -------------------------------------------------------------------------------------- CLI
-
-def _non_negative_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
-    return v
-
-
-def add_distill_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """Add the ``data distill`` options to ``parser`` and set ``func=cmd_distill`` on it."""
-    parser.add_argument("--teacher", required=True,
-                        help="teacher model: a dlib .dat file, or dlib-68 / dlib-5")
-    parser.add_argument("--images", required=True, metavar="DIR",
-                        help="folder of unlabelled images (.jpg/.jpeg/.png/.bmp, not recursive)")
-    parser.add_argument("--out", required=True, metavar="XML",
-                        help="imglab XML dataset to write; augmented images go into "
-                             "<XML stem>_images/ beside it")
-    parser.add_argument("--detector", choices=DETECTORS, default="auto",
-                        help="face detector (auto: hog if dlib is installed, else haar)")
-    parser.add_argument("--augment", type=_non_negative_int, default=0, metavar="N",
-                        help="augmented variants per image (flip, rotation, scale, brightness; "
-                             "default 0)")
-    parser.add_argument("--seed", type=_non_negative_int, default=0,
-                        help="random seed of the augmentation (default 0)")
-    parser.add_argument("--allow-empty", action="store_true",
-                        help="write an empty dataset instead of failing when no face is found")
-    parser.set_defaults(func=cmd_distill)
-    return parser
-
-
-def cmd_distill(args) -> int:
-    """``hwcodesign data distill``: run :func:`distill` and print its report."""
-    report = distill(args.teacher, args.images, args.out, detector=args.detector,
-                     augment=args.augment, aug=Augmentation(seed=args.seed),
-                     allow_empty=bool(getattr(args, "allow_empty", False)),
-                     progress=bool(getattr(args, "progress", True)))
-    print(report)
-    if report.n_without_faces:
-        print(f"no face in: {', '.join(report.n_without_faces)}")
-    if report.n_faces and not _inside(report.source_dir, report.out_xml.parent):
-        print(f"note: the images are outside {report.out_xml.parent}; load the dataset with "
-              "--allow-outside / load_imglab(..., allow_outside=True)")
-    return 0

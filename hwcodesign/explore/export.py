@@ -66,7 +66,7 @@ def export_trial(study_dir, which: str, out_dir, *, allow_outside: bool = False
     if space.kind == "cnn":
         return _export_cnn(record, space, Path(out_dir))
     from ..cost import load_target
-    from ..verify.ert_project import export_verified
+    from ..pipeline import export_verified
     from .objectives import ERTEvaluator, build_fixed, hls_design
 
     threads = int(record["metrics"].get("train_threads", 1))

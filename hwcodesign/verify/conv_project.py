@@ -24,85 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..emit.hls_conv import KIND, default_tb_inputs, export_conv_hls, read_tensors, render, template
+from ..emit.hls_conv import KIND, read_tensors, render, template
 from ..errors import ExportError, VerifyError
-from ..quantize.fixed_conv import ConvQuantSpec, FixedConv
-from .conv_emulator import ConvCounters, dense_fixed, emulate_conv, emulate_dense
+from ..quantize.fixed_conv import ConvQuantSpec
 from .csim import BASE_FLAGS, BUILD_DIR, _compile, execute_testbench, read_project
 
 _MACS_LINE = re.compile(r"^MACS_PER_INPUT (\d+)\s*$", re.M)
-
-
-def export_verified_conv(fixed: FixedConv, out_dir, *, input_size, structure: str = "codebook",
-                         name: str = "codebook_conv", part: str = "xczu9eg-ffvb1156-2-e",
-                         clock_mhz: float = 300.0, tb_inputs=None,
-                         extra_config: dict | None = None) -> Path:
-    """Emulate the testbench inputs (default :func:`default_tb_inputs`), then export ``fixed``
-    with those golden outputs and the emulator's counters recorded in ``hwcodesign.yaml``."""
-    inputs = default_tb_inputs(fixed, tuple(input_size)) if tb_inputs is None else tb_inputs
-    counters = ConvCounters()
-    dense = None
-    if structure == "direct":
-        dense = dense_fixed(fixed)
-        expected = emulate_dense(fixed, inputs, dense, counters)
-    else:
-        expected = emulate_conv(fixed, inputs, counters)
-    counts = counters.per_input()
-    extra = {"emulator_counts_per_input": counts, **(extra_config or {})}
-    return export_conv_hls(fixed, out_dir, input_size=input_size, name=name,
-                           structure=structure, part=part, clock_mhz=clock_mhz,
-                           tb_inputs=inputs, expected=expected, extra_config=extra, dense=dense)
-
-
-def export_checkpoint_layer(checkpoint, out_dir, *, layer: str | None = None,
-                            spec: ConvQuantSpec | None = None, input_size=(16, 16),
-                            name: str | None = None, part: str = "xczu9eg-ffvb1156-2-e",
-                            clock_mhz: float = 300.0, target: str | None = None
-                            ) -> tuple[Path, FixedConv]:
-    """Quantize one codebook Conv2d of a stage-wise ``checkpoint.pt`` and export it verified
-    (:func:`export_verified_conv`); return (project path, the FixedConv)."""
-    from ..quantize.fixed_conv import load_checkpoint_layer, quantize_conv
-
-    layer, book, bias, geometry = load_checkpoint_layer(checkpoint, layer)
-    fixed = quantize_conv(book, spec or ConvQuantSpec(), bias=bias,
-                          stride=geometry.get("stride", 1), padding=geometry.get("padding", 0),
-                          dilation=geometry.get("dilation", 1))
-    path = export_verified_conv(fixed, out_dir, input_size=input_size, name=name or layer,
-                                part=part, clock_mhz=clock_mhz,
-                                extra_config={"source": {"checkpoint": str(checkpoint),
-                                                         "layer": layer},
-                                              **({"target": {"name": target}} if target
-                                                 else {})})
-    return path, fixed
-
-
-def parse_input_size(text: str | None) -> tuple[int, int]:
-    """``H,W`` (or one number for a square input) from the command line."""
-    from ..errors import ConfigError
-
-    if text is None:
-        return (16, 16)
-    try:
-        parts = [int(v) for v in str(text).split(",")]
-    except ValueError:
-        parts = []
-    if len(parts) == 1:
-        parts *= 2
-    if len(parts) != 2 or min(parts) < 1:
-        raise ConfigError(f"--input-size must be H,W in positive integers, got {text!r}")
-    return parts[0], parts[1]
-
-
-def is_conv_project(project_dir) -> bool:
-    """Whether ``project_dir`` holds a ``hwcodesign.yaml`` of ``kind: conv_hls`` (False for
-    anything unreadable: the caller reports that)."""
-    import yaml
-
-    try:
-        config = yaml.safe_load((Path(project_dir) / "hwcodesign.yaml").read_text("utf-8"))
-    except (OSError, UnicodeDecodeError, yaml.YAMLError):
-        return False
-    return isinstance(config, dict) and config.get("kind") == KIND
 
 
 def load_config(project_dir) -> tuple[Path, dict]:

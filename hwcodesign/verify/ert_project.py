@@ -16,55 +16,20 @@ import os
 from pathlib import Path
 
 from ..cost import HLSDesign, ModelDims, Widths, estimate, load_target
-from ..emit.hls_ert import export_hls
 from ..errors import VerifyError
-from ..quantize import FixedERT, QuantSpec
+from ..quantize import QuantSpec
 from .csim import find_ap_types, read_project, run_testbench
-from .ert_emulator import Counters, emulate
 from .report import Check, VerifyReport
 
 MAC_KEYS = ("transform_macs", "feature_macs", "output_macs", "decode_macs")
 
 
-def export_verified(fixed: FixedERT, out_dir: str | os.PathLike, *, target, design: HLSDesign,
-                    name: str = "ert_predictor", ap_types: bool = False,
-                    tb_faces: list | None = None, budgets: dict | None = None
-                    ) -> tuple[Path, object]:
-    """Estimate, then export ``fixed`` with the emulator's golden outputs and counters recorded
-    in the project; return (project path, estimate).  ``design.leaf_storage='auto'`` becomes
-    the storage the estimator chose for ``target``.  ``budgets`` (``latency_ms``, ``macs``)
-    are recorded for :func:`verify_project` to check when it is given none."""
-    dims, widths = ModelDims.of(fixed), Widths.of(fixed.spec)
-    est = estimate(dims, widths, design, target)
-    from ..emit.tb_data import default_tb_faces
-
-    faces = default_tb_faces() if tb_faces is None else tb_faces
-    counters = Counters()
-    expected = emulate(fixed, faces, counters=counters)
-    path = export_hls(
-        fixed, out_dir, name=name, trees_in_parallel=design.trees_in_parallel,
-        leaf_storage=est.leaf_storage, ap_types=ap_types, part=target.part,
-        clock_mhz=float(design.clock_mhz or target.clock_mhz), tb_faces=faces, expected=expected,
-        extra_config={"target": {"name": target.name},
-                      "design_estimated": design.to_dict(),
-                      "emulator_counts_per_face": counters.per_face(),
-                      "estimate": est.to_dict(),
-                      **({"budgets": dict(budgets)} if budgets else {})})
-    return path, est
-
-
-def verify_project(project_dir: str | os.PathLike, *, target: str | None = None,
-                   latency_budget_ms: float | None = None, mac_budget: int | None = None
-                   ) -> VerifyReport:
-    """Run every check on an exported project (see the module notes); a convolution project
-    (``kind: conv_hls``) is checked by :func:`hwcodesign.verify.conv_project.verify_conv_project`.
-    Budgets not given are those the export recorded (``budgets`` in hwcodesign.yaml), if any."""
+def verify_ert_project(project_dir: str | os.PathLike, *, target: str | None = None,
+                       latency_budget_ms: float | None = None, mac_budget: int | None = None
+                       ) -> VerifyReport:
+    """Run every check on an exported ERT project (see the module notes).  Budgets not given
+    are those the export recorded (``budgets`` in hwcodesign.yaml), if any."""
     root = Path(project_dir)
-    from .conv_project import is_conv_project, verify_conv_project
-
-    if is_conv_project(root):
-        return verify_conv_project(root, mac_budget=mac_budget, target=target,
-                                   latency_budget_ms=latency_budget_ms)
     _, config = read_project(root, "ert_hls", "an ERT HLS project")
     report = VerifyReport(root)
     try:

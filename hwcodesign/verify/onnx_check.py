@@ -1,9 +1,5 @@
-"""ONNX artifacts for GPUs: export with the checks recorded, and ``verify`` of a ``.onnx`` file.
-
-:func:`export_onnx_verified` builds a CNN from a :class:`~hwcodesign.emit.onnx_cnn.ModelRecipe`,
-exports it (float, or int8 QDQ calibrated on sample data), runs it in onnxruntime against the
-PyTorch model and records in the file's metadata how to rebuild that reference, the PyTorch
-MAC count per layer and the measured errors.
+"""``verify`` of a ``.onnx`` file, and the onnxruntime-vs-PyTorch comparisons that
+:func:`hwcodesign.pipeline.export_onnx_verified` also records at export.
 
 :func:`verify_onnx` (``hwcodesign verify model.onnx --target jetson-orin-nano``) reports:
 
@@ -29,9 +25,7 @@ and prints the per-layer roofline (:mod:`hwcodesign.cost.gpu_roofline`) with its
 
 from __future__ import annotations
 
-import json
 import os
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -39,9 +33,8 @@ import numpy as np
 from ..errors import ConfigError, ModelFormatError, VerifyError
 from .report import Check, VerifyReport
 
-__all__ = ["FLOAT_TOLERANCE", "OnnxVerifyResult", "relative_error",
-           "run_onnxruntime", "compare_with_torch", "cpu_int8_support", "export_onnx_verified",
-           "verify_onnx", "reference_inputs"]
+__all__ = ["FLOAT_TOLERANCE", "compare_with_torch", "cpu_int8_support", "reference_inputs",
+           "relative_error", "run_onnxruntime", "verify_onnx"]
 
 #: Largest relative error of a float graph against PyTorch (the issue's 1e-4).
 FLOAT_TOLERANCE = 1e-4
@@ -128,84 +121,6 @@ def reference_inputs(recipe_name: str, shape, n: int, seed: int = 0) -> np.ndarr
     return rng.standard_normal(size, dtype=np.float32)
 
 
-@dataclass
-class OnnxVerifyResult:
-    """What :func:`export_onnx_verified` wrote and measured."""
-
-    path: Path
-    proto: object
-    float_error: float
-    int8_error: float | None  # QDQ semantics (what TensorRT runs)
-    int8_fused_error: float | None  # onnxruntime's fused int8 CPU kernels, on this CPU
-    torch_macs: int
-    graph_macs: int
-    roofline: object
-
-
-def export_onnx_verified(recipe, out_path: str | os.PathLike, *, target, batch: int = 1,
-                         int8: bool = False, calib: str | None = None,
-                         n_check: int = 4) -> OnnxVerifyResult:
-    """Build ``recipe``'s model, export it to ``out_path`` (int8 QDQ with ``int8``, calibrated
-    on ``calib``), check it against PyTorch and record the checks in its metadata."""
-    from ..cnn.stagewise import model_macs
-    from ..cost import load_target
-    from ..cost.gpu_roofline import graph_macs, roofline_onnx
-    from ..emit.onnx_cnn import (
-        METADATA_KEY,
-        build_cnn_model,
-        export_cnn_onnx,
-        read_metadata,
-        save_onnx,
-    )
-
-    t = load_target(target)
-    if t.kind != "gpu":
-        raise ConfigError(f"target {t.name!r} is a {t.kind}; ONNX export needs a GPU target "
-                          "(jetson-*)")
-    if int8 and not calib:
-        raise ConfigError("--int8 needs --calib DATA (a .npy/.npz of sample inputs, or "
-                          "'digits')")
-    if calib and not int8:
-        raise ConfigError("--calib applies to --int8 only")
-    model, shape = build_cnn_model(recipe)
-    total, per_layer = model_macs(model, shape)
-    proto = export_cnn_onnx(model, shape, batch=batch, metadata={
-        "recipe": recipe.to_dict(), "target": t.name, "torch_macs": per_layer,
-        "torch_macs_total": total})
-    counted = graph_macs(proto)
-    if sum(counted.values()) != batch * total:
-        raise VerifyError(f"graph MACs {sum(counted.values()):,} differ from the PyTorch "
-                          f"model's {batch} x {total:,}")
-    x = reference_inputs(recipe.name, shape, max(n_check // batch, 1) * batch, recipe.seed)
-    float_error = compare_with_torch(proto, model, x)
-    if not float_error <= FLOAT_TOLERANCE:
-        raise VerifyError(f"onnxruntime differs from PyTorch by {float_error:.3g} (relative), "
-                          f"more than {FLOAT_TOLERANCE:g}")
-    int8_error = fused_error = None
-    checks = {"float_relative_error": float_error}
-    if int8:
-        from ..emit.onnx_int8 import load_calibration, quantize_int8
-
-        samples = load_calibration(calib, shape)
-        proto = quantize_int8(proto, samples)
-        n = len(samples) // batch * batch
-        int8_error = compare_with_torch(proto, model, samples[:n], optimize=False)
-        fused_error = compare_with_torch(proto, model, samples[:n])
-        checks.update(int8_qdq_relative_error_on_calibration=int8_error,
-                      int8_ort_fused_relative_error_on_calibration=fused_error,
-                      int8_ort_fused_cpu=cpu_int8_support(),
-                      int8_calibration=str(calib), int8_calibration_samples=int(len(samples)))
-    meta = read_metadata(proto)
-    meta["checks_at_export"] = checks
-    for entry in proto.metadata_props:
-        if entry.key == METADATA_KEY:
-            entry.value = json.dumps(meta, sort_keys=True)
-    path = save_onnx(proto, out_path)
-    report = roofline_onnx(proto, t, precision="int8" if int8 else "fp16")
-    return OnnxVerifyResult(path, proto, float_error, int8_error, fused_error, total,
-                            sum(counted.values()), report)
-
-
 def _load(path: Path):
     import onnx
 
@@ -224,8 +139,9 @@ def verify_onnx(path: str | os.PathLike, *, target: str | None = None,
     """Run the checks of the module notes on ``path``; returns (report, roofline report)."""
     import onnx
 
+    from ..cnn.assembly import ModelRecipe, build_cnn_model
     from ..cost.gpu_roofline import graph_layers, roofline_onnx
-    from ..emit.onnx_cnn import ModelRecipe, build_cnn_model, read_metadata
+    from ..emit.onnx_cnn import read_metadata
 
     root = Path(path)
     proto = _load(root)

@@ -31,6 +31,8 @@ class VerifyReport:
     project: Path
     checks: list[Check] = field(default_factory=list)
     estimate: object = None
+    #: text printed before the checks (an ONNX file's per-layer roofline)
+    tables: list[str] = field(default_factory=list)
 
     @property
     def passed(self) -> bool:
@@ -38,7 +40,7 @@ class VerifyReport:
 
     def format_table(self) -> str:
         width = max(len(c.name) for c in self.checks)
-        lines = [f"verify {self.project}"]
+        lines = [*self.tables, f"verify {self.project}"]
         lines += [f"  {'PASS' if c.passed else 'FAIL'}  {c.name:<{width}}  {c.detail}"
                   for c in self.checks]
         lines.append("result: " + ("all checks passed" if self.passed else "FAILED"))

@@ -1,0 +1,86 @@
+"""What every command of the CLI is, and the argument types several of them share."""
+
+from __future__ import annotations
+
+import argparse
+
+from ..errors import ConfigError
+
+#: the MODEL argument of the ERT commands
+MODEL_HELP = "a dlib .dat file, or dlib-68 / dlib-5 for dlib's trained models"
+
+
+class Command:
+    """One ``hwcodesign`` command: its ``name``, one line of ``help``, its arguments and what
+    it runs.  ``run`` returns the exit code; a sub-command may set its own ``func`` default in
+    ``add_arguments``, which then replaces ``run``."""
+
+    name = ""
+    help = ""
+
+    @staticmethod
+    def add_arguments(parser: argparse.ArgumentParser) -> None:
+        """Add the command's arguments to ``parser``."""
+
+    @staticmethod
+    def run(args: argparse.Namespace) -> int:
+        """Run the command on parsed ``args``; the exit code."""
+        raise NotImplementedError
+
+
+def non_negative_int(text: str) -> int:
+    """An argparse type: a whole number >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") \
+            from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
+    return value
+
+
+def boolean(text: str) -> bool:
+    """An argparse type: true/false, 1/0, yes/no, on/off."""
+    if text.lower() in ("true", "1", "yes", "on"):
+        return True
+    if text.lower() in ("false", "0", "no", "off"):
+        return False
+    raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
+
+
+def parse_box(text: str) -> tuple[int, int, int, int]:
+    """``--box X,Y,W,H`` in whole pixels as an inclusive (left, top, right, bottom) box."""
+    try:
+        x, y, w, h = (int(v) for v in text.split(","))
+    except ValueError:
+        raise ConfigError(f"--box must be x,y,w,h in whole pixels, got {text!r}") from None
+    if w < 1 or h < 1:
+        raise ConfigError(f"--box width and height must be at least 1, got {text!r}")
+    return (x, y, x + w - 1, y + h - 1)
+
+
+def parse_input_size(text: str | None) -> tuple[int, int]:
+    """``--input-size H,W`` (or one number for a square input); (16, 16) when not given."""
+    if text is None:
+        return (16, 16)
+    try:
+        parts = [int(v) for v in str(text).split(",")]
+    except ValueError:
+        parts = []
+    if len(parts) == 1:
+        parts *= 2
+    if len(parts) != 2 or min(parts) < 1:
+        raise ConfigError(f"--input-size must be H,W in positive integers, got {text!r}")
+    return parts[0], parts[1]
+
+
+def fpga_target(name: str):
+    """The target ``name`` (bundled name or YAML path), which must be an FPGA."""
+    from ..cost import load_target
+
+    target = load_target(name)
+    if target.kind != "fpga":
+        raise ConfigError(f"target {target.name!r} is a {target.kind}; HLS export needs an FPGA "
+                          "target")
+    return target

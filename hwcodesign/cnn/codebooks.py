@@ -33,18 +33,16 @@ Equal cost, ``T_dl = T_vq`` with ``K_dl = c K_vq``, gives ``N L = N K_vq - alpha
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass, field
 from fractions import Fraction
 
 import numpy as np
 
+from ..codebook_fit import TINY as _TINY
+from ..codebook_fit import dense_codes, kmeans, omp, sparse_decode, update_dictionary
 from ..errors import ConfigError
 
 METHODS = ("vq", "dl")
-
-#: atoms or OMP correlations below this norm are treated as zero
-_TINY = 1e-12
 
 
 # --------------------------------------------------------------------------------------------
@@ -312,12 +310,7 @@ class Codebook:
 
     def lambda_dense(self) -> np.ndarray:
         """Lambda_s as dense (S, L, K_dl) matrices (DL only)."""
-        s, k, _ = self.lam_index.shape
-        lam = np.zeros((s, self.params.dict_size, k))
-        ss, kk = np.meshgrid(np.arange(s), np.arange(k), indexing="ij")
-        for a in range(self.lam_index.shape[2]):
-            lam[ss, self.lam_index[:, :, a], kk] += self.lam_value[:, :, a]
-        return lam
+        return dense_codes(self.lam_index, self.lam_value, self.params.dict_size)
 
     def reconstruct(self) -> np.ndarray:
         """The approximated canonical weight (N, kh, kw, M)."""
@@ -331,22 +324,9 @@ class Codebook:
 
 
 def _representatives(atoms, lam_index, lam_value):
-    s = atoms.shape[0]
-    picked = atoms[np.arange(s)[:, None, None], lam_index]  # (S, K, alpha, N')
-    return np.einsum("ska,skan->skn", lam_value, picked)
-
-
-def _kmeans(x, k, seed, n_init, sample_weight=None):
-    from sklearn.cluster import KMeans
-    from sklearn.exceptions import ConvergenceWarning
-
-    km = KMeans(n_clusters=k, init="k-means++", n_init=n_init, random_state=int(seed),
-                algorithm="lloyd")
-    with warnings.catch_warnings():
-        # duplicate sub-vectors (fewer distinct points than k) are legitimate here
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        km.fit(x, sample_weight=sample_weight)
-    return km.cluster_centers_.astype(np.float64), km.labels_.astype(np.int64)
+    """(S, K, N'): representative k of subspace s is sum_a lam_value[s, k, a] *
+    atoms[s, lam_index[s, k, a]] (the atoms are rows here, columns of D_s)."""
+    return sparse_decode(np.swapaxes(atoms, 1, 2), lam_index, lam_value)
 
 
 def _subspace_seeds(seed: int, n: int) -> np.ndarray:
@@ -386,7 +366,7 @@ def fit_vq(ws: np.ndarray, params: CodebookParams, *, seed: int = 0, n_init: int
     codewords = np.empty((s, params.k, sub))
     labels = np.empty((s, n_vec), np.int64)
     for i in range(s):
-        codewords[i], labels[i] = _kmeans(ws[i], params.k, seeds[i], n_init)
+        codewords[i], labels[i] = kmeans(ws[i], params.k, seed=seeds[i], n_init=n_init)
     book = Codebook(params, labels, codewords=codewords)
     obj = _objective(ws, codewords, labels)
     book.history = [float(obj.sum())]
@@ -404,25 +384,10 @@ def batched_omp(atoms: np.ndarray, targets: np.ndarray, alpha: int):
     ``atoms`` (S, L, N') unit-norm rows, ``targets`` (S, K, N') -> ``(index, value)`` each
     (S, K, alpha): step j adds the unused atom of largest |correlation| with the residual
     (first one on ties) and re-fits all selected coefficients by least squares (Table 8,
-    lines 6-11).  A zero residual leaves the remaining slots with coefficient 0.
+    lines 6-11).  A zero residual leaves the remaining slots with coefficient 0.  This is
+    :func:`hwcodesign.codebook_fit.omp` with the ``"pinv"`` solver.
     """
-    s, k, _ = targets.shape
-    ss = np.arange(s)[:, None, None]
-    index = np.zeros((s, k, alpha), np.int64)
-    chosen = np.zeros((s, k, atoms.shape[1]), bool)
-    resid = targets
-    value = np.zeros((s, k, 0))
-    dt = np.swapaxes(atoms, 1, 2)  # (S, N', L)
-    for j in range(alpha):
-        corr = np.abs(resid @ dt)
-        corr[chosen] = -1.0
-        best = corr.argmax(axis=2)
-        index[:, :, j] = best
-        np.put_along_axis(chosen, best[:, :, None], True, axis=2)
-        sub = np.swapaxes(atoms[ss, index[:, :, : j + 1]], 2, 3)  # (S, K, N', j+1)
-        value = (np.linalg.pinv(sub) @ targets[..., None])[..., 0]
-        resid = targets - (sub @ value[..., None])[..., 0]
-    return index, value
+    return omp(np.swapaxes(atoms, 1, 2), targets, alpha, solver="pinv")
 
 
 def _objective(ws, reps, assign):
@@ -471,49 +436,21 @@ def _sparse_coding(ws, atoms, lam_index, lam_value, assign, alpha):
     return new_index, new_value
 
 
-def _dictionary_update(ws, atoms, lam_index, lam_value, assign, dict_size):
+def _dictionary_update(ws, atoms, lam_index, lam_value, assign):
     """Step (b): coordinate descent over the atoms (Table 8, lines 13-18).
 
     With G = Lambda Gamma, atom i minimises ||F - d g_i||^2 over unit d, F = E + d_i g_i, by
     d = F g_i^T / ||F g_i^T||.  Both F g_i^T and the error update only need, per cluster k,
     the residual sum E Gamma^T and the size n_k: F g_i^T = (E Gamma^T) lambda_i^T + d_i
-    sum_k lambda_ik^2 n_k.  An atom no sub-vector uses (g_i = 0) does not affect the objective;
+    sum_k lambda_ik^2 n_k -- the ``"coordinate"`` rule of
+    :func:`hwcodesign.codebook_fit.update_dictionary`, on the cluster sums with the cluster
+    sizes as weights.  An atom no sub-vector uses (g_i = 0) does not affect the objective;
     it is moved to the direction of the worst-represented cluster's residual.
     """
-    s = ws.shape[0]
-    k = lam_index.shape[1]
-    counts, sums = _cluster_stats(ws, assign, k)
-    reps = _representatives(atoms, lam_index, lam_value)
-    esum = sums - counts[:, :, None] * reps  # (S, K, N'): sum of the residuals per cluster
-    lam = np.zeros((s, dict_size, k))
-    ss, kk = np.meshgrid(np.arange(s), np.arange(k), indexing="ij")
-    for a in range(lam_index.shape[2]):
-        lam[ss, lam_index[:, :, a], kk] += lam_value[:, :, a]
-    atoms = atoms.copy()
-    rows = np.arange(s)
-    taken = np.zeros((s, k), bool)
-    for i in range(dict_size):
-        li = lam[:, i, :]
-        wi = li * counts
-        g2 = (li * wi).sum(axis=1)
-        fg = np.einsum("skn,sk->sn", esum, li) + atoms[:, i, :] * g2[:, None]
-        norm = np.linalg.norm(fg, axis=1)
-        used = (g2 > 0) & (norm > _TINY)
-        new = np.where(used[:, None], fg / np.where(norm > _TINY, norm, 1.0)[:, None],
-                       atoms[:, i, :])
-        idle = g2 == 0
-        if idle.any():
-            score = (esum ** 2).sum(axis=2) / np.maximum(counts, 1.0)
-            score[taken] = -1.0
-            worst = score.argmax(axis=1)
-            vec = esum[rows, worst]
-            vnorm = np.linalg.norm(vec, axis=1)
-            move = idle & (vnorm > _TINY)
-            new[move] = vec[move] / vnorm[move, None]
-            taken[rows[move], worst[move]] = True
-        esum -= (new - atoms[:, i, :])[:, None, :] * wi[:, :, None]
-        atoms[:, i, :] = new
-    return atoms
+    counts, sums = _cluster_stats(ws, assign, lam_index.shape[1])
+    new = update_dictionary(np.swapaxes(atoms, 1, 2), lam_index, lam_value, sums,
+                            rule="coordinate", weights=counts)
+    return np.swapaxes(new, 1, 2)
 
 
 def _assignment_update(ws, reps, assign, chunk_elems=4_000_000):
@@ -545,12 +482,12 @@ def _initial_dl(ws, params, seeds, n_init, init_iter):
     labels = np.empty((s, n_vec), np.int64)
     atoms = np.empty((s, dict_size, sub))
     for i in range(s):
-        centers, labels[i] = _kmeans(ws[i], k, seeds[i], n_init)
+        centers, labels[i] = kmeans(ws[i], k, seed=seeds[i], n_init=n_init)
         weight = np.bincount(labels[i], minlength=k).astype(np.float64)
         distinct = np.unique(centers, axis=0).shape[0]
         if dict_size <= distinct:
-            d0, _ = _kmeans(centers, dict_size, seeds[i] ^ 0x5A5A5A5A, 1,
-                            sample_weight=np.maximum(weight, 1e-9))
+            d0, _ = kmeans(centers, dict_size, seed=seeds[i] ^ 0x5A5A5A5A,
+                           sample_weight=np.maximum(weight, 1e-9))
         else:
             # too few distinct centroids to seed L atoms: the distinct ones, then zeros (which
             # become random directions below)
@@ -568,7 +505,7 @@ def _initial_dl(ws, params, seeds, n_init, init_iter):
     lam_index, lam_value = batched_omp(atoms, centers, alpha)
     for _ in range(init_iter):
         lam_index, lam_value = _sparse_coding(ws, atoms, lam_index, lam_value, labels, alpha)
-        atoms = _dictionary_update(ws, atoms, lam_index, lam_value, labels, dict_size)
+        atoms = _dictionary_update(ws, atoms, lam_index, lam_value, labels)
     assign = _assignment_update(ws, _representatives(atoms, lam_index, lam_value), labels)
     return atoms, lam_index, lam_value, assign
 
@@ -611,7 +548,7 @@ def fit_dl(ws: np.ndarray, params: CodebookParams, *, seed: int = 0, n_init: int
         idx[bad], val[bad] = lam_index[bad], lam_value[bad]  # keep the previous Lambda
         lam_index, lam_value, obj = idx, val, np.where(bad, obj, new)
         # (b) dictionary update
-        dct = _dictionary_update(ws, atoms, lam_index, lam_value, assign, params.dict_size)
+        dct = _dictionary_update(ws, atoms, lam_index, lam_value, assign)
         new = _objective(ws, _representatives(dct, lam_index, lam_value), assign)
         bad = accept("dictionary", new, obj)
         dct[bad] = atoms[bad]  # keep the previous D

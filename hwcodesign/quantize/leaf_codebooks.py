@@ -36,11 +36,18 @@ from __future__ import annotations
 import math
 import os
 import time
-import warnings
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..codebook_fit import (
+    dense_codes,
+    kmeans,
+    kmeans_plusplus_rows,
+    omp,
+    unit_columns,
+    update_dictionary,
+)
 from ..errors import ConfigError, DatasetError
 from ..ert.model import Cascade, ERTModel
 from .scaling import most_frac, per_leaf_scales, to_fixed
@@ -278,63 +285,30 @@ class CompressedLeaves:
 
 
 def _fit_vq(leaves: np.ndarray, spec: LeafCodebookSpec, where: str) -> VQLeaves:
-    from sklearn.cluster import KMeans
-
     t, n_leaves, n2 = leaves.shape
     x = leaves.reshape(-1, n2).astype(np.float64)
     if spec.codewords > len(x):
         raise ConfigError(f"leaf codebook: codewords = {spec.codewords} is outside its allowed "
                           f"range [2, {len(x)}] for {where} ({t} trees x {n_leaves} leaves)")
-    with warnings.catch_warnings():  # fewer distinct leaves than K: duplicate codewords
-        warnings.simplefilter("ignore")
-        km = KMeans(n_clusters=spec.codewords, n_init=1, random_state=spec.seed).fit(x)
-    return VQLeaves(km.cluster_centers_.astype(np.float32),
-                    km.labels_.reshape(t, n_leaves).astype(np.int64))
+    # fewer distinct leaves than K: duplicate codewords (every warning of the fit is silenced)
+    codebook, labels = kmeans(x, spec.codewords, seed=spec.seed, silence_all=True)
+    return VQLeaves(codebook.astype(np.float32), labels.reshape(t, n_leaves))
 
 
 def _omp(atoms: np.ndarray, x: np.ndarray, alpha: int) -> tuple[np.ndarray, np.ndarray]:
     """Orthogonal matching pursuit of every row of ``x`` (V, 2N) over the unit columns of
-    ``atoms`` (2N, L), ``alpha`` steps, vectorised over the rows through the Gram matrix:
-    (index, value) each (V, alpha).  Step j picks the unused atom of largest |correlation| with
-    the residual and refits the selected coefficients by least squares; the result equals
-    ``sklearn.linear_model.orthogonal_mp`` (which loops over the rows in Python)."""
-    gram = atoms.T @ atoms
-    c0 = x @ atoms                                                   # (V, L)
-    v = len(c0)
-    rows = np.arange(v)[:, None]
-    index = np.zeros((v, alpha), np.int64)
-    value = np.zeros((v, alpha))
-    corr = c0
-    for j in range(alpha):
-        score = np.abs(corr)
-        score[rows, index[:, :j]] = -1.0
-        index[:, j] = score.argmax(axis=1)
-        sel = index[:, :j + 1]
-        sub = gram[sel[:, :, None], sel[:, None, :]] + 1e-12 * np.eye(j + 1)
-        coef = np.linalg.solve(sub, np.take_along_axis(c0, sel, axis=1)[..., None])[..., 0]
-        value[:, :j + 1] = coef
-        corr = c0 - np.einsum("vk,vkl->vl", coef, gram[sel])
-    return index, value
+    ``atoms`` (2N, L), ``alpha`` steps: (index, value) each (V, alpha).  This is
+    :func:`hwcodesign.codebook_fit.omp` with the ``"gram"`` solver (vectorised over the rows
+    through the Gram matrix; equal to ``sklearn.linear_model.orthogonal_mp``)."""
+    return omp(atoms, x, alpha, solver="gram")
 
 
 def _dense(index: np.ndarray, value: np.ndarray, size: int) -> np.ndarray:
-    """(L, V) dense codes of (index, value) (V, alpha)."""
-    codes = np.zeros((size, len(index)))
-    np.add.at(codes, (index.T, np.arange(len(index))[None, :]), value.T)
-    return codes
-
-
-def _unit_columns(atoms: np.ndarray, fallback: np.ndarray) -> np.ndarray:
-    norm = np.linalg.norm(atoms, axis=0)
-    dead = norm < 1e-12
-    atoms = atoms / np.where(dead, 1.0, norm)
-    atoms[:, dead] = fallback[:, dead]   # an atom no leaf uses keeps its previous direction
-    return atoms
+    """(L, V) dense codes of (index, value) (V, alpha): :func:`codebook_fit.dense_codes`."""
+    return dense_codes(index, value, size)
 
 
 def _fit_dl(leaves: np.ndarray, spec: LeafCodebookSpec, where: str) -> DLLeaves:
-    from sklearn.cluster import kmeans_plusplus
-
     t, n_leaves, n2 = leaves.shape
     x = leaves.reshape(-1, n2).astype(np.float64)
     if spec.atoms > len(x):
@@ -346,13 +320,11 @@ def _fit_dl(leaves: np.ndarray, spec: LeafCodebookSpec, where: str) -> DLLeaves:
     # initial atoms: k-means++ seeding on the leaf directions (spread-out leaves)
     norm = np.linalg.norm(xs, axis=1, keepdims=True)
     directions = xs / np.where(norm > 1e-12, norm, 1.0)
-    seeds, _ = kmeans_plusplus(directions, spec.atoms, random_state=spec.seed)
-    atoms = _unit_columns(seeds.T.copy(), np.eye(n2, spec.atoms))
+    seeds = kmeans_plusplus_rows(directions, spec.atoms, seed=spec.seed)
+    atoms = unit_columns(seeds.T.copy(), np.eye(n2, spec.atoms))
     index, value = _omp(atoms, xs, spec.nonzeros)
     for _ in range(spec.dl_iterations):   # MOD: least-squares dictionary, then recode
-        codes = _dense(index, value, spec.atoms)
-        new = np.linalg.lstsq(codes.T, xs, rcond=None)[0].T    # (2N, L)
-        atoms = _unit_columns(new, atoms)
+        atoms = update_dictionary(atoms, index, value, xs, rule="lstsq")
         index, value = _omp(atoms, xs, spec.nonzeros)
     index = np.where(value != 0, index, 0)                     # an unused slot: atom 0, 0
     return DLLeaves(atoms.astype(np.float32),

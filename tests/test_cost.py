@@ -381,12 +381,15 @@ def test_clock_and_widths_and_model_inputs():
 
 
 @pytest.mark.parametrize("design, pattern", [
-    ({"trees_in_parallel": 0}, r"trees_in_parallel = 0 is outside its allowed range"),
+    ({"trees_in_parallel": 0}, r"trees_in_parallel must be an integer >= 1, got 0"),
+    ({"trees_in_parallel": 2.0}, r"trees_in_parallel must be an integer >= 1, got 2.0"),
     ({"leaf_storage": "sram"}, r"leaf_storage must be one of bram, uram, ddr, auto"),
     ({"tree_schedule": "fast"}, r"tree_schedule must be one of sequential, pipelined"),
     ({"image_storage": "bram"}, r"image_storage must be one of ddr, onchip"),
-    ({"pixel_ports": 3}, r"pixel_ports must be 1 or 2"),
+    ({"pixel_ports": 3}, r"pixel_ports must be one of 1, 2, got 3"),
+    ({"pixel_ports": True}, r"pixel_ports must be one of 1, 2, got True"),
     ({"clock_mhz": -5}, r"clock_mhz must be a number in \(0, 1000\]"),
+    ({"clock_mhz": 1000.5}, r"clock_mhz must be a number in \(0, 1000\]"),
     ({"ddr_share": 1.5}, r"ddr_share must be a number in \(0, 1\]"),
     ({"ddr_port_bits": 100}, r"ddr_port_bits must be one of 32, 64, 128, 256, 512"),
     ({"share_datapath": "yes"}, r"share_datapath must be true or false"),

@@ -262,6 +262,7 @@ def test_project_files_and_config(tmp_path, small_fixed):
 def test_arguments_are_validated(tmp_path, small_fixed):
     bad = [dict(trees_in_parallel=0), dict(trees_in_parallel=7), dict(leaf_storage="sram"),
            dict(part="xc7; exec rm"), dict(clock_mhz=0), dict(clock_mhz=float("nan")),
+           dict(clock_mhz=1500), dict(clock_mhz=True),
            dict(ap_types="yes"), dict(name=3), dict(extra_config=[1])]
     for kw in bad:
         with pytest.raises(ConfigError):

@@ -15,11 +15,13 @@ def test_spec_defaults_yaml_round_trip_and_errors(tmp_path):
     path = tmp_path / "q.yaml"
     spec.save(path)
     assert QuantSpec.load(path) == spec
-    for text, message in [("leaf_bits: 40\n", "leaf_bits = 40 is outside its allowed range"),
+    for text, message in [("leaf_bits: 40\n", "leaf_bits must be an integer in [4, 24], got 40"),
                           ("leaf_scale: per_tree\n",
                            "leaf_scale must be one of per_leaf, per_cascade"),
                           ("leaf_bit: 8\n", "unknown field 'leaf_bit'; known fields: "),
                           ("leaf_bits: '8'\n", "leaf_bits must be an integer"),
+                          ("leaf_bits: 8.0\n", "leaf_bits must be an integer in [4, 24], got 8.0"),
+                          ("- 8\n", "expected a mapping of field: value"),
                           ("shape_frac: 29\nshape_bits: 30\n", "must leave at least 2"),
                           ("leaf_bits: [8\n", "not valid YAML")]:
         path.write_text(text)

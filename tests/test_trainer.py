@@ -39,21 +39,26 @@ def test_defaults_are_dlibs():
 
 
 @pytest.mark.parametrize("name,value,expected", [
-    ("cascade_depth", 0, "cascade_depth = 0 is outside its allowed range [1"),
-    ("tree_depth", 17, "tree_depth = 17 is outside"),
+    ("cascade_depth", 0, "cascade_depth must be an integer in [1, 1000], got 0"),
+    ("tree_depth", 17, "tree_depth must be an integer in [1, 16], got 17"),
+    ("tree_depth", 4.0, "tree_depth must be an integer in [1, 16], got 4.0"),
     ("num_trees_per_cascade_level", 2.5, "num_trees_per_cascade_level must be an integer"),
-    ("nu", 0.0, "nu = 0.0 is outside its allowed range (0.0, 1.0]"),
-    ("nu", 1.5, "nu = 1.5 is outside"),
-    ("oversampling_amount", 0, "oversampling_amount = 0"),
-    ("oversampling_translation_jitter", -0.1, "oversampling_translation_jitter = -0.1"),
-    ("feature_pool_size", 1, "feature_pool_size = 1 is outside its allowed range [2"),
-    ("lambda_", 0, "lambda = 0 is outside its allowed range (0.0"),
-    ("num_test_splits", 0, "num_test_splits = 0"),
-    ("feature_pool_region_padding", -0.5, "feature_pool_region_padding = -0.5"),
-    ("num_threads", -1, "num_threads = -1"),
+    ("nu", 0.0, "nu must be a number in (0.0, 1.0], got 0.0"),
+    ("nu", 1.5, "nu must be a number in (0.0, 1.0], got 1.5"),
+    ("oversampling_amount", 0, "oversampling_amount must be an integer in [1, 100000], got 0"),
+    ("oversampling_translation_jitter", -0.1,
+     "oversampling_translation_jitter must be a number in [0.0, 1.0], got -0.1"),
+    ("feature_pool_size", 1, "feature_pool_size must be an integer in [2, 65535], got 1"),
+    ("lambda_", 0, "lambda must be a number > 0.0, got 0"),
+    ("lambda_", float("inf"), "lambda must be a number > 0.0, got inf"),
+    ("num_test_splits", 0, "num_test_splits must be an integer in [1, 100000], got 0"),
+    ("feature_pool_region_padding", -0.5,
+     "feature_pool_region_padding must be a number > -0.5, got -0.5"),
+    ("num_threads", -1, "num_threads must be an integer in [0, 1024], got -1"),
     ("landmark_relative_padding_mode", 1, "landmark_relative_padding_mode must be true or false"),
-    ("random_seed", 1.5, "random_seed must be an integer or a string"),
-    ("nu", "0.1", "nu must be a number"),
+    ("random_seed", 1.5, "random_seed must be an integer or a string, got 1.5"),
+    ("random_seed", True, "random_seed must be an integer or a string, got True"),
+    ("nu", "0.1", "nu must be a number in (0.0, 1.0], got '0.1'"),
 ])
 def test_invalid_options_name_the_option_and_range(name, value, expected):
     with pytest.raises(ConfigError) as info:
@@ -68,7 +73,7 @@ def test_yaml_config_is_validated(tmp_path):
     assert (options.tree_depth, options.lambda_, options.random_seed) == (2, 0.2, "night-shift")
     bad_key = tmp_path / "bad.yaml"
     bad_key.write_text("tree_dept: 2\n")
-    with pytest.raises(ConfigError, match="unknown option 'tree_dept'; known options: "):
+    with pytest.raises(ConfigError, match="unknown field 'tree_dept'; known fields: "):
         load_train_config(bad_key)
     broken = tmp_path / "broken.yaml"
     broken.write_text("tree_depth: [2\n")

@@ -4,10 +4,19 @@ choices (:class:`HLSDesign`), each validated with an error naming the field and 
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass, fields
 
+from ..config import (
+    KERNEL_CLOCK_MHZ,
+    Boolean,
+    Choice,
+    Config,
+    Integer,
+    Nullable,
+    Real,
+    check_value,
+)
 from ..errors import ConfigError
 
 LEAF_STORAGES = ("bram", "uram", "ddr", "auto")
@@ -15,36 +24,11 @@ IMAGE_STORAGES = ("ddr", "onchip")
 TREE_SCHEDULES = ("sequential", "pipelined")
 DDR_PORT_BITS = (32, 64, 128, 256, 512)
 
-
-def check_int(where: str, name: str, value, low: int, high: int | None = None) -> int:
-    """``value`` if it is an integer in [low, high] (no upper bound for None), else ConfigError."""
-    rng = f"[{low}, {high}]" if high is not None else f">= {low}"
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ConfigError(f"{where}: {name} must be an integer {rng}, got {value!r}")
-    if value < low or (high is not None and value > high):
-        raise ConfigError(f"{where}: {name} = {value} is outside its allowed range {rng}")
-    return value
-
-
-def from_mapping(cls, values, where: str):
-    """The dataclass ``cls`` from a mapping of its fields (an instance as is, None the defaults);
-    an unknown field is a ConfigError naming the known ones."""
-    if isinstance(values, cls):
-        return values
-    if values is None:
-        return cls()
-    if not isinstance(values, Mapping):
-        raise ConfigError(f"{where}: expected a mapping of field: value, got {values!r}")
-    known = [f.name for f in fields(cls)]
-    for key in values:
-        if key not in known:
-            raise ConfigError(f"{where}: unknown field {key!r}; known fields: "
-                              + ", ".join(known))
-    return cls(**values)
+_POSITIVE = Integer(1, None)
 
 
 @dataclass(frozen=True)
-class Widths:
+class Widths(Config):
     """Bit widths the cost model needs (a :class:`~hwcodesign.quantize.QuantSpec` has them
     all): leaves, feature-pool deltas, split thresholds, the shape accumulator and the
     similarity coefficients.  Pixels are uint8."""
@@ -61,14 +45,11 @@ class Widths:
     code_bits: int = 16
     code_acc_bits: int = 32
 
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            low = 0 if f.name == "leaf_exponent_bits" else 1
-            check_int("widths", f.name, getattr(self, f.name), low, 64)
-
-    @classmethod
-    def from_mapping(cls, values) -> Widths:
-        return from_mapping(cls, values, "widths")
+    WHAT = "widths"
+    CONSTRAINTS = {name: Integer(0 if name == "leaf_exponent_bits" else 1, 64)
+                   for name in ("leaf_bits", "leaf_exponent_bits", "delta_bits", "threshold_bits",
+                                "shape_bits", "coef_bits", "codeword_bits", "atom_bits",
+                                "code_bits", "code_acc_bits")}
 
     @classmethod
     def of(cls, obj) -> Widths:
@@ -82,9 +63,6 @@ class Widths:
             raise ConfigError(f"widths: {type(obj).__name__} has no {missing[0]!r}; give "
                               f"Widths, a QuantSpec or a mapping of {', '.join(names)}")
         return cls(**{n: getattr(obj, n) for n in names if hasattr(obj, n)})
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 _CODEBOOK_WIDTHS = ("codeword_bits", "atom_bits", "code_bits", "code_acc_bits")
@@ -101,7 +79,8 @@ class ModelDims:
     codebooks: tuple = ()
 
     def __post_init__(self) -> None:
-        check_int("model dims", "n_landmarks", self.n_landmarks, 1)
+        object.__setattr__(self, "n_landmarks", check_value("model dims", "n_landmarks",
+                                                            self.n_landmarks, _POSITIVE))
         if isinstance(self.cascades, (str, bytes)) or not hasattr(self.cascades, "__iter__"):
             raise ConfigError("model dims: cascades must be a list of (n_trees, depth, "
                               f"pool_size), got {self.cascades!r}")
@@ -118,8 +97,9 @@ class ModelDims:
                 raise ConfigError(f"model dims: cascade {c} must be (n_trees, depth, "
                                   f"pool_size), got {cas!r}") from None
             where = f"model dims: cascade {c}"
-            out.append((check_int(where, "n_trees", t, 1), check_int(where, "depth", d, 1, 24),
-                        check_int(where, "pool_size", p, 1)))
+            out.append((check_value(where, "n_trees", t, _POSITIVE),
+                         check_value(where, "depth", d, Integer(1, 24)),
+                         check_value(where, "pool_size", p, _POSITIVE)))
         if not out:
             raise ConfigError("model dims: a model needs at least one cascade")
         object.__setattr__(self, "cascades", tuple(out))
@@ -186,17 +166,17 @@ def _codebook_dims(codebooks, n_cascades: int) -> tuple:
         if b is None:
             out.append(None)
         elif isinstance(b, (list, tuple)) and len(b) == 2 and b[0] == "vq":
-            out.append(("vq", check_int(where, "codewords", b[1], 1)))
+            out.append(("vq", check_value(where, "codewords", b[1], _POSITIVE)))
         elif isinstance(b, (list, tuple)) and len(b) == 3 and b[0] == "dl":
-            size = check_int(where, "atoms", b[1], 1)
-            out.append(("dl", size, check_int(where, "nonzeros", b[2], 1, size)))
+            size = check_value(where, "atoms", b[1], _POSITIVE)
+            out.append(("dl", size, check_value(where, "nonzeros", b[2], Integer(1, size))))
         else:
             raise ConfigError(f"{where} must be ['vq', K], ['dl', L, alpha] or null, got {b!r}")
     return tuple(out)
 
 
 @dataclass(frozen=True)
-class HLSDesign:
+class HLSDesign(Config):
     """The kernel's design choices (see ESTIMATOR.md for what each one changes).
 
     - ``trees_in_parallel``: tree lanes L, 1..T; the tree arrays are partitioned by L and
@@ -236,45 +216,25 @@ class HLSDesign:
     ddr_port_bits: int = 128
     ddr_overlap: bool = True
 
-    def __post_init__(self) -> None:
-        w = "HLS design"
-        check_int(w, "trees_in_parallel", self.trees_in_parallel, 1)
-        for name, choices in (("leaf_storage", LEAF_STORAGES), ("image_storage", IMAGE_STORAGES),
-                              ("tree_schedule", TREE_SCHEDULES)):
-            if getattr(self, name) not in choices:
-                raise ConfigError(f"{w}: {name} must be one of {', '.join(choices)}, got "
-                                  f"{getattr(self, name)!r}")
-        if isinstance(self.pixel_ports, bool) or self.pixel_ports not in (1, 2):
-            raise ConfigError(f"{w}: pixel_ports must be 1 or 2, got {self.pixel_ports!r}")
-        if self.clock_mhz is not None:
-            c = self.clock_mhz
-            if isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(c) \
-                    or not 0 < c <= 1000:
-                raise ConfigError(f"{w}: clock_mhz must be a number in (0, 1000] or None (the "
-                                  f"target's default), got {c!r}")
-        check_int(w, "transform_macs_per_cycle", self.transform_macs_per_cycle, 1, 256)
-        if self.leaf_values_per_cycle is not None:
-            check_int(w, "leaf_values_per_cycle", self.leaf_values_per_cycle, 1)
-        s = self.ddr_share
-        if isinstance(s, bool) or not isinstance(s, (int, float)) or not 0 < s <= 1:
-            raise ConfigError(f"{w}: ddr_share must be a number in (0, 1], got {s!r}")
-        if isinstance(self.ddr_port_bits, bool) or self.ddr_port_bits not in DDR_PORT_BITS:
-            raise ConfigError(f"{w}: ddr_port_bits must be one of "
-                              f"{', '.join(map(str, DDR_PORT_BITS))}, got {self.ddr_port_bits!r}")
-        for name in ("ddr_overlap", "share_datapath"):
-            if not isinstance(getattr(self, name), bool):
-                raise ConfigError(f"{w}: {name} must be true or false, got "
-                                  f"{getattr(self, name)!r}")
-
-    @classmethod
-    def from_mapping(cls, values) -> HLSDesign:
-        return from_mapping(cls, values, "HLS design")
+    WHAT = "HLS design"
+    CONSTRAINTS = {
+        "trees_in_parallel": _POSITIVE,
+        "leaf_storage": Choice(LEAF_STORAGES),
+        "pixel_ports": Choice((1, 2)),
+        "clock_mhz": Nullable(KERNEL_CLOCK_MHZ, description=f"{KERNEL_CLOCK_MHZ.description} "
+                                                            "or null (the target's default)"),
+        "tree_schedule": Choice(TREE_SCHEDULES),
+        "image_storage": Choice(IMAGE_STORAGES),
+        "share_datapath": Boolean(),
+        "transform_macs_per_cycle": Integer(1, 256),
+        "leaf_values_per_cycle": Nullable(_POSITIVE),
+        "ddr_share": Real(0, 1, closed="right"),
+        "ddr_port_bits": Choice(DDR_PORT_BITS),
+        "ddr_overlap": Boolean(),
+    }
 
     def values_per_cycle(self, n_landmarks: int) -> int:
         """Leaf values each lane adds per cycle (resolving None by the schedule)."""
         if self.leaf_values_per_cycle is not None:
             return self.leaf_values_per_cycle
         return 1 if self.tree_schedule == "sequential" else 2 * n_landmarks
-
-    def to_dict(self) -> dict:
-        return asdict(self)

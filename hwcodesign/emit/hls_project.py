@@ -6,7 +6,6 @@ folder (a temporary folder renamed into place, an earlier export replaced, nothi
 
 from __future__ import annotations
 
-import math
 import os
 import re
 import shutil
@@ -16,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from ..config import KERNEL_CLOCK_MHZ, check_value
 from ..errors import ConfigError, ExportError
 from ..resources import bundled
 
@@ -81,13 +81,13 @@ def c_init(a: np.ndarray, per_line: int | None = None, level: int = 1) -> str:
 
 def check_project_args(part, clock_mhz, extra_config) -> None:
     """ConfigError unless ``part`` is a plain FPGA part name, ``clock_mhz`` a frequency in
-    (0, 2000] and ``extra_config`` a mapping or None (the arguments every HLS export takes)."""
+    :data:`~hwcodesign.config.KERNEL_CLOCK_MHZ` ((0, 1000] MHz, the range the estimator's
+    HLSDesign takes) and ``extra_config`` a mapping or None (the arguments every HLS export
+    takes)."""
     if not isinstance(part, str) or not _PART.match(part):
         raise ConfigError(f"part must be an FPGA part name of letters, digits, '_', '.', '-' "
                           f"(e.g. xczu9eg-ffvb1156-2-e), got {part!r}")
-    if (isinstance(clock_mhz, bool) or not isinstance(clock_mhz, (int, float, np.number))
-            or not math.isfinite(float(clock_mhz)) or not 0 < float(clock_mhz) <= 2000):
-        raise ConfigError(f"clock_mhz must be a frequency in (0, 2000] MHz, got {clock_mhz!r}")
+    check_value("HLS project", "clock_mhz", clock_mhz, KERNEL_CLOCK_MHZ)
     if extra_config is not None and not isinstance(extra_config, dict):
         raise ConfigError(f"extra_config must be a mapping, got {type(extra_config).__name__}")
 

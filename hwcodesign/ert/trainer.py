@@ -30,15 +30,16 @@ import hashlib
 import os
 import sys
 from collections.abc import Iterable
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
 from .._io import read_yaml
+from ..config import AnyOf, Boolean, Config, Integer, Real, String
 from ..data import FaceSample, group_by_image, load_gray, load_imglab
-from ..errors import ConfigError, DatasetError
+from ..errors import DatasetError
 from .model import Cascade, ERTModel
 from .predictor import FaceBatch
 
@@ -47,28 +48,14 @@ try:
 except ImportError:  # pragma: no cover - only without a C compiler at install time
     _native = None
 
-#: (lower bound, lower inclusive, upper bound, upper inclusive) of each numeric option
-_RANGES = {
-    "cascade_depth": (1, True, 1000, True),
-    "tree_depth": (1, True, 16, True),
-    "num_trees_per_cascade_level": (1, True, 100_000, True),
-    "nu": (0.0, False, 1.0, True),
-    "oversampling_amount": (1, True, 100_000, True),
-    "oversampling_translation_jitter": (0.0, True, 1.0, True),
-    "feature_pool_size": (2, True, 65_535, True),
-    "lambda_": (0.0, False, float("inf"), False),
-    "num_test_splits": (1, True, 100_000, True),
-    "feature_pool_region_padding": (-0.5, False, float("inf"), False),
-    "num_threads": (0, True, 1024, True),
-}
-
 
 @dataclass
-class TrainOptions:
+class TrainOptions(Config):
     """dlib's ``shape_predictor_training_options``, with dlib's defaults.
 
-    ``lambda_`` is dlib's ``lambda`` (spelled ``lambda`` in YAML and on the command line).
-    ``random_seed`` is an int or a string; ``num_threads`` 0 means all cores.
+    ``lambda_`` is dlib's ``lambda`` (spelled ``lambda`` in YAML, in messages and on the
+    command line).  ``random_seed`` is an int or a string; ``num_threads`` 0 means all cores.
+    Integer options refuse floats (``4.0`` too); number options are stored as floats.
     """
 
     cascade_depth: int = 10
@@ -86,54 +73,29 @@ class TrainOptions:
     num_threads: int = 0
     progress: bool = False
 
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            name = "lambda" if f.name == "lambda_" else f.name
-            if f.name in _RANGES:
-                integer = f.type == "int" or f.type is int
-                if isinstance(value, bool) or not isinstance(value, (int, float)) or (
-                        integer and not float(value).is_integer()):
-                    kind = "an integer" if integer else "a number"
-                    raise ConfigError(f"option {name} must be {kind}, got {value!r}")
-                lo, lo_in, hi, hi_in = _RANGES[f.name]
-                if not ((value >= lo if lo_in else value > lo)
-                        and (value <= hi if hi_in else value < hi)):
-                    lo_s = f"{'[' if lo_in else '('}{lo}"
-                    hi_s = f"{hi}{']' if hi_in else ')'}"
-                    raise ConfigError(f"option {name} = {value!r} is outside its allowed range "
-                                      f"{lo_s}, {hi_s}")
-                setattr(self, f.name, int(value) if integer else float(value))
-            elif f.name in ("landmark_relative_padding_mode", "progress"):
-                if not isinstance(value, bool):
-                    raise ConfigError(f"option {name} must be true or false, got {value!r}")
-            elif f.name == "random_seed":
-                if isinstance(value, bool) or not isinstance(value, (int, str)):
-                    raise ConfigError(f"option random_seed must be an integer or a string, "
-                                      f"got {value!r}")
+    WHAT = "training options"
+    ALIASES = {"lambda_": "lambda"}
+    CONSTRAINTS = {
+        "cascade_depth": Integer(1, 1000),
+        "tree_depth": Integer(1, 16),
+        "num_trees_per_cascade_level": Integer(1, 100_000),
+        "nu": Real(0.0, 1.0, closed="right", as_float=True),
+        "oversampling_amount": Integer(1, 100_000),
+        "oversampling_translation_jitter": Real(0.0, 1.0, as_float=True),
+        "feature_pool_size": Integer(2, 65_535),
+        "lambda_": Real(0.0, None, closed="neither", as_float=True),
+        "num_test_splits": Integer(1, 100_000),
+        "feature_pool_region_padding": Real(-0.5, None, closed="neither", as_float=True),
+        "landmark_relative_padding_mode": Boolean(),
+        "random_seed": AnyOf(Integer(), String()),
+        "num_threads": Integer(0, 1024),
+        "progress": Boolean(),
+    }
 
     @classmethod
     def option_names(cls) -> list[str]:
         """The options' user-facing names (``lambda``, not ``lambda_``)."""
-        return ["lambda" if f.name == "lambda_" else f.name for f in fields(cls)]
-
-    @classmethod
-    def from_mapping(cls, values: dict, source: str = "options") -> TrainOptions:
-        """Build from a mapping with user-facing names (e.g. a YAML file); unknown keys are
-        refused with the list of known ones."""
-        if not isinstance(values, dict):
-            raise ConfigError(f"{source}: expected a mapping of option: value")
-        known = cls.option_names()
-        unknown = [k for k in values if k not in known]
-        if unknown:
-            raise ConfigError(f"{source}: unknown option {unknown[0]!r}; known options: "
-                              + ", ".join(known))
-        return cls(**{("lambda_" if k == "lambda" else k): v for k, v in values.items()})
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["lambda"] = d.pop("lambda_")
-        return d
+        return cls.field_names()
 
 
 def _seed_int(seed: int | str) -> int:

@@ -47,9 +47,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..config import Choice, Config, Integer
 from ..errors import ConfigError
 from .scaling import sat
-from .specfile import SpecFile
 
 #: allowed range (inclusive) of every integer field
 _RANGES = {
@@ -71,7 +71,7 @@ MAX_SHIFT = 31
 
 
 @dataclass(frozen=True)
-class ConvQuantSpec(SpecFile):
+class ConvQuantSpec(Config):
     """Widths (``*_bits``, signed) and fractional bits (``*_frac``) of the fixed-point codebook
     convolution (see the module notes for the arithmetic).
 
@@ -98,18 +98,19 @@ class ConvQuantSpec(SpecFile):
     out_frac: int = 8
 
     WHAT = "conv quant spec"
+    CONSTRAINTS = {**{name: Integer(lo, hi) for name, (lo, hi) in _RANGES.items()},
+                   **{name: Choice(options) for name, options in _CHOICES.items()}}
 
-    def __post_init__(self) -> None:
-        self.check_fields(_RANGES, _CHOICES)
-        if self.input_bits + self.weight_bits > 31:
-            raise ConfigError(f"conv quant spec: input_bits + weight_bits ({self.input_bits} + "
-                              f"{self.weight_bits}) must be at most 31 (products in 32 bits)")
-        if self.lam_bits + self.response_bits > 31:
-            raise ConfigError(f"conv quant spec: lam_bits + response_bits ({self.lam_bits} + "
-                              f"{self.response_bits}) must be at most 31 (products in 32 bits)")
-        if self.out_frac > self.response_frac:
-            raise ConfigError(f"conv quant spec: out_frac ({self.out_frac}) must not exceed "
-                              f"response_frac ({self.response_frac})")
+    def check_rules(self) -> None:
+        """Products and their sums must fit 32 bits; the output shift must not be negative."""
+        self.require(self.input_bits + self.weight_bits <= 31,
+                     f"input_bits + weight_bits ({self.input_bits} + {self.weight_bits}) must "
+                     "be at most 31 (products in 32 bits)")
+        self.require(self.lam_bits + self.response_bits <= 31,
+                     f"lam_bits + response_bits ({self.lam_bits} + {self.response_bits}) must "
+                     "be at most 31 (products in 32 bits)")
+        self.require(self.out_frac <= self.response_frac, f"out_frac ({self.out_frac}) must "
+                     f"not exceed response_frac ({self.response_frac})")
 
 
 @dataclass

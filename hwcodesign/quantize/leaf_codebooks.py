@@ -33,7 +33,6 @@ with ``leaf_codebook=``; see :mod:`hwcodesign.quantize.fixed_ert`.
 
 from __future__ import annotations
 
-import math
 import os
 import time
 import warnings
@@ -41,10 +40,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..config import Choice, Config, Integer, Real
 from ..errors import ConfigError, DatasetError
 from ..ert.model import Cascade, ERTModel
 from .scaling import most_frac, per_leaf_scales, to_fixed
-from .specfile import SpecFile
 
 METHODS = ("vq", "dl")
 
@@ -61,7 +60,7 @@ FINETUNE_TARGETS = ("residual", "teacher")
 
 
 @dataclass(frozen=True)
-class LeafCodebookSpec(SpecFile):
+class LeafCodebookSpec(Config):
     """How to compress the leaves of every cascade.
 
     - ``method``: ``"vq"`` or ``"dl"``.
@@ -91,22 +90,16 @@ class LeafCodebookSpec(SpecFile):
     seed: int = 0
 
     WHAT = "leaf codebook"
+    CONSTRAINTS = {"method": Choice(METHODS),
+                   **{name: Integer(lo, hi) for name, (lo, hi) in _RANGES.items()},
+                   "finetune_target": Choice(FINETUNE_TARGETS),
+                   "finetune_ridge": Real(0, None, closed="neither")}
 
-    def __post_init__(self) -> None:
-        if self.method not in METHODS:
-            raise ConfigError(f"leaf codebook: method must be one of {', '.join(METHODS)}, got "
-                              f"{self.method!r}")
-        self.check_fields(_RANGES)
-        if self.method == "dl" and self.nonzeros > self.atoms:
-            raise ConfigError(f"leaf codebook: nonzeros = {self.nonzeros} is outside its allowed "
-                              f"range [1, atoms = {self.atoms}]")
-        if self.finetune_target not in FINETUNE_TARGETS:
-            raise ConfigError(f"leaf codebook: finetune_target must be one of "
-                              f"{', '.join(FINETUNE_TARGETS)}, got {self.finetune_target!r}")
-        r = self.finetune_ridge
-        if isinstance(r, bool) or not isinstance(r, (int, float)) or not math.isfinite(r) \
-                or not r > 0:
-            raise ConfigError(f"leaf codebook: finetune_ridge must be a number > 0, got {r!r}")
+    def check_rules(self) -> None:
+        """A DL code cannot have more non-zeros than its dictionary has atoms."""
+        self.require(self.method != "dl" or self.nonzeros <= self.atoms,
+                     f"nonzeros must be an integer in [1, atoms = {self.atoms}], got "
+                     f"{self.nonzeros!r}")
 
     def label(self) -> str:
         """Short text, e.g. ``vq K=256`` or ``dl L=64 alpha=2``."""

@@ -11,8 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..errors import ConfigError
-from .specfile import SpecFile
+from ..config import Choice, Config, Integer
 
 #: allowed range (inclusive) of every integer field
 _RANGES = {
@@ -40,7 +39,7 @@ _CHOICES = {
 
 
 @dataclass(frozen=True)
-class QuantSpec(SpecFile):
+class QuantSpec(Config):
     """Widths (``*_bits``, signed) and fractional bits (``*_frac``) of the fixed-point ERT.
 
     - ``shape_*``: landmark coordinates in unit-box units (mean shape, current shape and the
@@ -89,29 +88,26 @@ class QuantSpec(SpecFile):
     out_frac: int = 8
 
     WHAT = "quant spec"
+    CONSTRAINTS = {**{name: Integer(lo, hi) for name, (lo, hi) in _RANGES.items()},
+                   **{name: Choice(options) for name, options in _CHOICES.items()}}
 
-    def __post_init__(self) -> None:
-        self.check_fields(_RANGES, _CHOICES)
-        if self.shape_frac >= self.shape_bits - 2:
-            raise ConfigError(f"quant spec: shape_frac ({self.shape_frac}) must leave at least 2 "
-                              f"integer bits in shape_bits ({self.shape_bits})")
-        if self.coef_frac >= self.coef_bits:
-            raise ConfigError(f"quant spec: coef_frac ({self.coef_frac}) must be less than "
-                              f"coef_bits ({self.coef_bits})")
-        if self.delta_frac >= self.delta_bits:
-            raise ConfigError(f"quant spec: delta_frac ({self.delta_frac}) must be less than "
-                              f"delta_bits ({self.delta_bits})")
-        if self.coef_frac + self.delta_frac < self.shape_frac:
-            raise ConfigError(f"quant spec: coef_frac + delta_frac ({self.coef_frac} + "
-                              f"{self.delta_frac}) must be at least shape_frac "
-                              f"({self.shape_frac})")
-        if self.shape_frac + self.recip_frac < self.coef_frac:
-            raise ConfigError(f"quant spec: shape_frac + recip_frac ({self.shape_frac} + "
-                              f"{self.recip_frac}) must be at least coef_frac "
-                              f"({self.coef_frac})")
-        if self.out_frac > self.shape_frac:
-            raise ConfigError(f"quant spec: out_frac ({self.out_frac}) must not exceed "
-                              f"shape_frac ({self.shape_frac})")
+    def check_rules(self) -> None:
+        """The widths must leave the arithmetic its headroom (see the class notes)."""
+        self.require(self.shape_frac < self.shape_bits - 2,
+                     f"shape_frac ({self.shape_frac}) must leave at least 2 integer bits in "
+                     f"shape_bits ({self.shape_bits})")
+        self.require(self.coef_frac < self.coef_bits, f"coef_frac ({self.coef_frac}) must be "
+                     f"less than coef_bits ({self.coef_bits})")
+        self.require(self.delta_frac < self.delta_bits, f"delta_frac ({self.delta_frac}) must "
+                     f"be less than delta_bits ({self.delta_bits})")
+        self.require(self.coef_frac + self.delta_frac >= self.shape_frac,
+                     f"coef_frac + delta_frac ({self.coef_frac} + {self.delta_frac}) must be "
+                     f"at least shape_frac ({self.shape_frac})")
+        self.require(self.shape_frac + self.recip_frac >= self.coef_frac,
+                     f"shape_frac + recip_frac ({self.shape_frac} + {self.recip_frac}) must be "
+                     f"at least coef_frac ({self.coef_frac})")
+        self.require(self.out_frac <= self.shape_frac, f"out_frac ({self.out_frac}) must not "
+                     f"exceed shape_frac ({self.shape_frac})")
 
     @property
     def leaf_exponent_bits(self) -> int:

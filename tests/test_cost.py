@@ -86,24 +86,29 @@ def _fpga_dict():
 
 
 @pytest.mark.parametrize("change, pattern", [
-    (lambda d: d.update(lut=5), r"unknown key 'lut'.*allowed keys: kind, part"),
-    (lambda d: d.pop("dsps"), r"missing key 'dsps' \(a positive integer\)"),
-    (lambda d: d.update(luts=-5), r"key 'luts' must be > 0"),
-    (lambda d: d.update(bram18=0), r"key 'bram18' must be > 0"),
-    (lambda d: d.update(uram=-1), r"key 'uram' must be >= 0"),
-    (lambda d: d.update(ddr_bandwidth_gbps=0.0), r"'ddr_bandwidth_gbps' must be > 0"),
-    (lambda d: d.update(luts="many"), r"key 'luts' must be a positive integer, got 'many'"),
-    (lambda d: d.update(luts=1.5), r"key 'luts' must be a positive integer"),
-    (lambda d: d.update(dsps=True), r"key 'dsps' must be a positive integer"),
-    (lambda d: d.update(clock_mhz=float("nan")), r"key 'clock_mhz' must be a positive number"),
-    (lambda d: d.update(part="xc zu7"), r"key 'part' must be a non-empty string"),
-    (lambda d: d.update(kind="tpu"), r"key 'kind' must be one of fpga, gpu, got 'tpu'"),
-    (lambda d: d.pop("kind"), r"missing key 'kind' \(one of fpga, gpu\)"),
-    (lambda d: d["sources"].pop("uram"), r"missing key 'uram' in 'sources'"),
-    (lambda d: d["sources"].update(lutz="x"), r"unknown key 'lutz' in 'sources'"),
-    (lambda d: d.update(sources="DS891"), r"key 'sources' must be a mapping"),
-    (lambda d: d.update(notes=3), r"key 'notes' must be a string"),
-    (lambda d: d.update(fp16_tflops=3.0), r"unknown key 'fp16_tflops' for a fpga target"),
+    (lambda d: d.update(lut=5), r"unknown field 'lut'; known fields: kind, part, clock_mhz"),
+    (lambda d: d.pop("dsps"), r"missing field 'dsps' \(an integer > 0\)"),
+    (lambda d: d.update(luts=-5), r"luts must be an integer > 0, got -5"),
+    (lambda d: d.update(bram18=0), r"bram18 must be an integer > 0, got 0"),
+    (lambda d: d.update(uram=-1), r"uram must be an integer >= 0, got -1"),
+    (lambda d: d.update(ddr_bandwidth_gbps=0.0), r"ddr_bandwidth_gbps must be a number > 0, got"),
+    (lambda d: d.update(luts="many"), r"luts must be an integer > 0, got 'many'"),
+    (lambda d: d.update(luts=1.5), r"luts must be an integer > 0, got 1.5"),
+    (lambda d: d.update(luts=230400.0), r"luts must be an integer > 0, got 230400.0"),
+    (lambda d: d.update(dsps=True), r"dsps must be an integer > 0, got True"),
+    (lambda d: d.update(clock_mhz=float("nan")), r"clock_mhz must be a number > 0, got nan"),
+    (lambda d: d.update(part="xc zu7"), r"part must be one word without spaces, got 'xc zu7'"),
+    (lambda d: d.update(kind="tpu"), r"kind must be one of fpga, gpu, got 'tpu'"),
+    (lambda d: d.pop("kind"), r"missing field 'kind' \(one of fpga, gpu\)"),
+    (lambda d: d["sources"].pop("uram"), r"sources: missing field 'uram'"),
+    (lambda d: d["sources"].update(lutz="x"),
+     r"sources: unknown field 'lutz'; known fields: part, clock_mhz, luts"),
+    (lambda d: d["sources"].update(luts=" "), r"sources: luts must be a non-empty string"),
+    (lambda d: d.update(sources="DS891"), r"sources must be a mapping of figure: source"),
+    (lambda d: d.update(notes=3), r"notes must be a string, got 3"),
+    (lambda d: d.update(fp16_tflops=3.0),
+     r"unknown field 'fp16_tflops'; known fields: kind, part, clock_mhz, luts, ffs, dsps, "
+     r"bram18, uram, ddr_bandwidth_gbps, sources, description, notes$"),
 ])
 def test_schema_errors_name_the_file_and_the_key(tmp_path, change, pattern):
     data = _fpga_dict()
@@ -118,18 +123,18 @@ def test_gpu_schema(tmp_path):
     data = yaml.safe_load((bundled("targets") / "jetson-tx2.yaml").read_text())
     assert load_target(_write(tmp_path, data)).int8_tops is None
     data["int8_tops"] = 0
-    with pytest.raises(ConfigError, match=r"'int8_tops' must be > 0 \(a positive number or null"):
+    with pytest.raises(ConfigError, match=r"int8_tops must be a number > 0 or null, got 0"):
         load_target(_write(tmp_path, data))
     data.pop("int8_tops")
-    with pytest.raises(ConfigError, match="missing key 'int8_tops'"):
+    with pytest.raises(ConfigError, match="missing field 'int8_tops'"):
         load_target(_write(tmp_path, data))
 
 
 @pytest.mark.parametrize("text, pattern", [
     ("kind: [fpga\nluts: 3\n", "not valid YAML"),
     ("kind: fpga\n  luts: : 3\n", "not valid YAML"),
-    ("", "must be a mapping of key: value, got an empty file"),
-    ("- 1\n- 2\n", "must be a mapping of key: value, got a list"),
+    ("", "expected a mapping of field: value, got nothing"),
+    ("- 1\n- 2\n", "expected a mapping of field: value, got a list"),
     ("!!python/object:os.system {}\n", "not valid YAML"),
 ])
 def test_broken_yaml_is_a_config_error(tmp_path, text, pattern):

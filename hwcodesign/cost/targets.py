@@ -27,26 +27,40 @@ fast INT8 path), ``memory_bandwidth_gbps``, ``memory_gb``, ``sources``, and the 
 
 from __future__ import annotations
 
-import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from .._io import read_yaml
+from ..config import (
+    Choice,
+    Fields,
+    Integer,
+    Nullable,
+    Real,
+    String,
+    check_value,
+    expect_mapping,
+    missing_field,
+    validate_fields,
+)
 from ..errors import ConfigError
 from ..resources import bundled
 
 KINDS = ("fpga", "gpu")
+_KIND = Choice(KINDS)
 
-# (key, type, lower bound, inclusive?, description) for each figure of each kind
-_POS_INT = ("int", 0, False, "a positive integer")
-_NONNEG_INT = ("int", 0, True, "an integer >= 0")
-_POS_NUM = ("num", 0, False, "a positive number")
-_STR = ("str", None, None, "a non-empty string")
+_POS_INT = Integer(0, None, closed="neither")
+_NONNEG_INT = Integer(0, None)
+_POS_NUM = Real(0, None, closed="neither", as_float=True)
+_WORD = String(r"\S+", description="one word without spaces")
+_TEXT = String()
+_DOCUMENT = String(nonempty=True, description="a non-empty string naming the source document")
 
+#: the constraint of each figure of each kind
 _FIGURES = {
     "fpga": {
-        "part": _STR,
+        "part": _WORD,
         "clock_mhz": _POS_NUM,
         "luts": _POS_INT,
         "ffs": _POS_INT,
@@ -57,7 +71,7 @@ _FIGURES = {
     },
     "gpu": {
         "fp16_tflops": _POS_NUM,
-        "int8_tops": ("num?", 0, False, "a positive number or null"),
+        "int8_tops": Nullable(_POS_NUM),
         "memory_bandwidth_gbps": _POS_NUM,
         "memory_gb": _POS_NUM,
     },
@@ -167,80 +181,27 @@ def _load_file(path: Path) -> Target:
     return target_from_mapping(read_yaml(path, "target file"), name=path.stem, where=str(path))
 
 
+def _schema(kind: str) -> tuple[dict, list[str]]:
+    """(constraint of every key, the required keys) of a target file of ``kind``."""
+    figures = _FIGURES[kind]
+    sources = Fields({k: _DOCUMENT for k in figures}, required=figures,
+                     description="a mapping of figure: source document, one for every figure")
+    schema = {"kind": _KIND, **figures, "sources": sources,
+              **{key: _TEXT for key in _OPTIONAL}}
+    return schema, ["kind", *figures, "sources"]
+
+
 def target_from_mapping(data, name: str, where: str | None = None) -> Target:
     """Validate parsed YAML ``data`` and build its Target (``where`` names it in errors)."""
     where = where or f"target {name!r}"
-    if not isinstance(data, dict):
-        got = "an empty file" if data is None else f"a {type(data).__name__}"
-        raise ConfigError(f"{where}: a target file must be a mapping of key: value, got {got}")
-    for key in data:
-        if not isinstance(key, str):
-            raise ConfigError(f"{where}: keys must be strings, got {key!r}")
+    expect_mapping(where, data)
     if "kind" not in data:
-        raise ConfigError(f"{where}: missing key 'kind' (one of {', '.join(KINDS)})")
-    kind = data["kind"]
-    if kind not in KINDS:
-        raise ConfigError(f"{where}: key 'kind' must be one of {', '.join(KINDS)}, got {kind!r}")
-    figures = _FIGURES[kind]
-    allowed = ["kind", *figures, "sources", *_OPTIONAL]
-    for key in data:
-        if key not in allowed:
-            raise ConfigError(f"{where}: unknown key {key!r} for a {kind} target; allowed keys: "
-                              f"{', '.join(allowed)}")
-    for key in [*figures, "sources"]:
-        if key not in data:
-            what = "a mapping of figure: source document" if key == "sources" \
-                else figures[key][3]
-            raise ConfigError(f"{where}: missing key {key!r} ({what})")
-    values = {key: _check(where, key, data[key], figures[key]) for key in figures}
-    sources = _check_sources(where, data["sources"], figures)
-    extra = {}
-    for key in _OPTIONAL:
-        if key in data:
-            value = data[key]
-            if not isinstance(value, str):
-                raise ConfigError(f"{where}: key {key!r} must be a string, got "
-                                  f"{value!r} ({type(value).__name__})")
-            extra[key] = value.strip()
+        raise missing_field(where, "kind", _KIND)
+    kind = check_value(where, "kind", data["kind"], _KIND)
+    schema, required = _schema(kind)
+    values = validate_fields(where, data, schema, required)
+    sources = {k: doc.strip() for k, doc in values.pop("sources").items()}
+    extra = {key: values.pop(key).strip() for key in _OPTIONAL if key in values}
+    values.pop("kind")
     cls = FPGATarget if kind == "fpga" else GPUTarget
     return cls(name=name, kind=kind, sources=sources, path=str(where), **extra, **values)
-
-
-def _check(where: str, key: str, value, rule):
-    typ, low, inclusive, what = rule
-    bad = f"{where}: key {key!r} must be {what}, got {value!r} ({type(value).__name__})"
-    if typ == "str":
-        if not isinstance(value, str) or not value.strip() or any(c.isspace() for c in value):
-            raise ConfigError(bad + "; expected one word without spaces")
-        return value
-    if typ == "num?" and value is None:
-        return None
-    if isinstance(value, bool):
-        raise ConfigError(bad)
-    if typ == "int":
-        if not isinstance(value, int):
-            raise ConfigError(bad)
-    elif not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ConfigError(bad)
-    if value < low or (value == low and not inclusive):
-        sign = ">=" if inclusive else ">"
-        raise ConfigError(f"{where}: key {key!r} must be {sign} {low} ({what}), got {value!r}")
-    return value if typ == "int" else float(value)
-
-
-def _check_sources(where: str, sources, figures: dict) -> dict:
-    if not isinstance(sources, dict):
-        raise ConfigError(f"{where}: key 'sources' must be a mapping of figure: source "
-                          f"document, got {sources!r}")
-    for key, doc in sources.items():
-        if key not in figures:
-            raise ConfigError(f"{where}: unknown key {key!r} in 'sources'; allowed keys: "
-                              f"{', '.join(figures)}")
-        if not isinstance(doc, str) or not doc.strip():
-            raise ConfigError(f"{where}: sources.{key} must name a document (a non-empty "
-                              f"string), got {doc!r}")
-    missing = [k for k in figures if k not in sources]
-    if missing:
-        raise ConfigError(f"{where}: missing key {missing[0]!r} in 'sources' (every figure "
-                          f"needs its source document: {', '.join(figures)})")
-    return {k: sources[k].strip() for k in figures}

@@ -262,7 +262,7 @@ def test_augment_needs_a_mirror_only_when_flipping():
     ("seed", True),
 ])
 def test_bad_augmentation_values_name_the_field(field, value):
-    with pytest.raises(ConfigError, match=f"Augmentation.{field}"):
+    with pytest.raises(ConfigError, match=f"^augmentation: {field} must be .*, got "):
         Augmentation(**{field: value})
 
 

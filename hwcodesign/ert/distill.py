@@ -20,7 +20,6 @@ horizontal flip maps ``x`` to ``W - 1 - x``.
 from __future__ import annotations
 
 import argparse
-import math
 import numbers
 import os
 import re
@@ -33,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config import Choice, Config, Integer, Pair, Real
 from ..data import FaceSample, load_gray, save_imglab
 from ..data.detect import DETECTORS, detect_faces
 from ..errors import ConfigError, DatasetError, NoFaceError
@@ -97,34 +97,8 @@ def mirror_permutation(n_landmarks: int) -> np.ndarray:
 BORDERS = ("replicate", "constant")
 
 
-def _real(value, name: str) -> float:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        raise ConfigError(f"Augmentation.{name} must be a number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ConfigError(f"Augmentation.{name} must be finite, got {value!r}")
-    return v
-
-
-def _integer(value, name: str) -> int:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
-        raise ConfigError(f"Augmentation.{name} must be an integer, got {value!r}")
-    return int(value)
-
-
-def _pair(value, name: str) -> tuple:
-    try:
-        items = tuple(value)
-    except TypeError:
-        raise ConfigError(
-            f"Augmentation.{name} must be a (low, high) pair, got {value!r}") from None
-    if len(items) != 2:
-        raise ConfigError(f"Augmentation.{name} must be a (low, high) pair, got {value!r}")
-    return items
-
-
 @dataclass(frozen=True)
-class Augmentation:
+class Augmentation(Config):
     """Random variations applied by :func:`augment`, all drawn independently per variant.
 
     * ``flip_prob``: probability of a horizontal flip (0..1).
@@ -150,35 +124,15 @@ class Augmentation:
     border: str = "replicate"
     seed: int = 0
 
-    def __post_init__(self) -> None:
-        set_ = lambda name, v: object.__setattr__(self, name, v)  # noqa: E731 - frozen
-        p = _real(self.flip_prob, "flip_prob")
-        if not 0.0 <= p <= 1.0:
-            raise ConfigError(f"Augmentation.flip_prob must be in [0, 1], got {self.flip_prob!r}")
-        set_("flip_prob", p)
-        r = _real(self.max_rotation, "max_rotation")
-        if not 0.0 <= r <= 180.0:
-            raise ConfigError(f"Augmentation.max_rotation must be in [0, 180] degrees, got "
-                              f"{self.max_rotation!r}")
-        set_("max_rotation", r)
-        lo, hi = (_real(v, "scale_range") for v in _pair(self.scale_range, "scale_range"))
-        if not 0.0 < lo <= hi <= 10.0:
-            raise ConfigError(f"Augmentation.scale_range must satisfy 0 < low <= high <= 10, got "
-                              f"{self.scale_range!r}")
-        set_("scale_range", (lo, hi))
-        blo, bhi = (_integer(v, "brightness_range")
-                    for v in _pair(self.brightness_range, "brightness_range"))
-        if not -255 <= blo <= bhi <= 255:
-            raise ConfigError(f"Augmentation.brightness_range must satisfy -255 <= low <= high "
-                              f"<= 255, got {self.brightness_range!r}")
-        set_("brightness_range", (blo, bhi))
-        if self.border not in BORDERS:
-            raise ConfigError(f"Augmentation.border must be one of {', '.join(BORDERS)}, got "
-                              f"{self.border!r}")
-        seed = _integer(self.seed, "seed")
-        if seed < 0:
-            raise ConfigError(f"Augmentation.seed must be a non-negative integer, got {seed}")
-        set_("seed", seed)
+    WHAT = "augmentation"
+    CONSTRAINTS = {
+        "flip_prob": Real(0, 1, as_float=True),
+        "max_rotation": Real(0, 180, as_float=True, description="a number of degrees in [0, 180]"),
+        "scale_range": Pair(Real(0, 10, closed="right", as_float=True), ordered=True),
+        "brightness_range": Pair(Integer(-255, 255), ordered=True),
+        "border": Choice(BORDERS),
+        "seed": Integer(0, None),
+    }
 
 
 def _round(v):
@@ -407,14 +361,61 @@ def distill(teacher: ERTModel | ShapePredictor | str | os.PathLike, images_dir: 
     writes an empty dataset), ConfigError for bad options, DatasetError for an unreadable image.
     ``progress`` prints one line per image to stderr.
     """
+    augment = _check_options(detector, augment, aug)
+    paths = _plan_paths(images_dir, out_xml, augment)
+    predictor, teacher_name = _as_predictor(teacher)
+    if augment and aug.flip_prob > 0:
+        mirror_permutation(predictor.model.n_landmarks)  # fail before any work
+    images, skipped = _list_images(paths.src_dir, allow_empty)
+    run = _Labelling(predictor, detector, augment, aug, paths)
+    bases = _unique_bases(images)
+    try:
+        for i, (path, base) in enumerate(zip(images, bases)):
+            line = run.label_image(path, base)
+            if progress:
+                print(f"[{i + 1}/{len(images)}] {path.name}: {line}", file=sys.stderr)
+        if run.n_faces == 0 and not allow_empty:
+            raise NoFaceError(f"the {detector} detector found no face in any of the "
+                              f"{len(images)} image(s) in {paths.src_dir}; nothing to label "
+                              "(no dataset written)")
+        comment = _comment(teacher_name, predictor.model.n_landmarks, detector, augment, aug)
+        _commit(run.samples, paths.out_xml, run.tmp_dir,
+                paths.aug_dir if paths.replace_old else None, paths.aug_dir, comment)
+        run.tmp_dir = None
+    finally:
+        if run.tmp_dir is not None:
+            shutil.rmtree(run.tmp_dir, ignore_errors=True)
+    return DistillReport(len(images), run.without, run.n_faces, run.n_aug, paths.out_xml,
+                         run.n_aug_faces, run.n_dropped, skipped,
+                         paths.aug_dir if run.n_aug else None, paths.src_dir)
+
+
+def _check_options(detector, augment, aug) -> int:
+    """The number of variants per image, after checking the options of :func:`distill`."""
     if detector not in DETECTORS:
         raise ConfigError(f"detector must be one of {', '.join(DETECTORS)}, got {detector!r}")
     if isinstance(augment, (bool, np.bool_)) or not isinstance(augment, numbers.Integral) \
             or augment < 0:
         raise ConfigError(f"augment must be a non-negative integer, got {augment!r}")
-    augment = int(augment)
     if not isinstance(aug, Augmentation):
         raise ConfigError(f"aug must be an Augmentation, got {type(aug).__name__}")
+    return int(augment)
+
+
+@dataclass(frozen=True)
+class _Paths:
+    """Where :func:`distill` reads and writes: the images folder, the XML, the folder of
+    augmented images and whether an earlier one there is ours to replace."""
+
+    src_dir: Path
+    out_xml: Path
+    aug_dir: Path
+    replace_old: bool
+
+
+def _plan_paths(images_dir, out_xml, augment: int) -> _Paths:
+    """Check the input folder and the output names; refuse to replace a folder that an
+    earlier run did not write."""
     src_dir = Path(os.path.abspath(images_dir))
     if not src_dir.is_dir():
         raise DatasetError(f"images folder not found: {images_dir}")
@@ -430,82 +431,91 @@ def distill(teacher: ERTModel | ShapePredictor | str | os.PathLike, images_dir: 
     if augment and aug_dir.exists() and not (ours or empty):
         raise ConfigError(f"{aug_dir} exists and is not a folder of augmented images written by "
                           "an earlier distill run; remove it or choose another --out")
-    replace_old = ours or (bool(augment) and empty)
+    return _Paths(src_dir, out_xml, aug_dir, ours or (bool(augment) and empty))
 
-    predictor, teacher_name = _as_predictor(teacher)
-    n_points = predictor.model.n_landmarks
-    if augment and aug.flip_prob > 0:
-        mirror_permutation(n_points)  # fail before any work
 
+def _list_images(src_dir: Path, allow_empty: bool) -> tuple[list[Path], list[str]]:
+    """(the image files directly in ``src_dir`` in name order, the names of the other
+    entries); DatasetError for no image unless ``allow_empty``."""
     entries = sorted(src_dir.iterdir(), key=lambda p: p.name)
     images = [p for p in entries if p.is_file() and p.suffix.lower() in IMAGE_EXTENSIONS]
     skipped = [p.name for p in entries if p not in images]
     if not images and not allow_empty:
         raise DatasetError(f"no image files ({', '.join(IMAGE_EXTENSIONS)}) in {src_dir}")
+    return images, skipped
 
-    samples: list[FaceSample] = []
-    without: list[str] = []
-    n_faces = n_aug = n_aug_faces = n_dropped = 0
-    tmp_dir: Path | None = None
-    bases = _unique_bases(images)
-    try:
-        for i, (path, base) in enumerate(zip(images, bases)):
-            gray = load_gray(path)
-            try:
-                boxes = detect_faces(gray, detector, source=str(path))
-            except NoFaceError:
-                without.append(path.name)
-                if progress:
-                    print(f"[{i + 1}/{len(images)}] {path.name}: no face", file=sys.stderr)
+
+class _Labelling:
+    """The samples and counts of one :func:`distill` run, image by image; augmented images go
+    to ``tmp_dir`` (made at the first one), which the caller moves into place or removes."""
+
+    def __init__(self, predictor: ShapePredictor, detector: str, augment: int,
+                 aug: Augmentation, paths: _Paths):
+        self.predictor, self.detector, self.augment, self.aug = predictor, detector, augment, aug
+        self.paths = paths
+        self.samples: list[FaceSample] = []
+        self.without: list[str] = []
+        self.n_faces = self.n_aug = self.n_aug_faces = self.n_dropped = 0
+        self.tmp_dir: Path | None = None
+
+    def label_image(self, path: Path, base: str) -> str:
+        """Detect, predict and augment one image; returns its progress line."""
+        gray = load_gray(path)
+        try:
+            boxes = detect_faces(gray, self.detector, source=str(path))
+        except NoFaceError:
+            self.without.append(path.name)
+            return "no face"
+        points = self.predictor.predict(gray, boxes)
+        self.samples += [FaceSample(path, tuple(b), p) for b, p in zip(boxes, points)]
+        self.n_faces += len(boxes)
+        if not self.augment:
+            return f"{len(boxes)} face(s)"
+        written = self._augment_image(path, base, gray, boxes, points)
+        return f"{len(boxes)} face(s), {written} augmented"
+
+    def _augment_image(self, path: Path, base: str, gray, boxes, points) -> int:
+        """Write the image's variants that keep a face; returns how many were written."""
+        rng = _image_stream(self.aug.seed, path.name)
+        h, w = gray.shape
+        written = 0
+        for k in range(self.augment):
+            g2, b2, p2 = _augment(gray, boxes, points, self.aug, rng)
+            keep = [j for j in range(len(b2)) if _all_inside(p2[j], w, h)]
+            self.n_dropped += len(b2) - len(keep)
+            if not keep:
                 continue
-            points = predictor.predict(gray, boxes)
-            samples += [FaceSample(path, tuple(b), p) for b, p in zip(boxes, points)]
-            n_faces += len(boxes)
-            written = 0
-            if augment:
-                rng = _image_stream(aug.seed, path.name)
-                h, w = gray.shape
-                for k in range(augment):
-                    g2, b2, p2 = _augment(gray, boxes, points, aug, rng)
-                    keep = [j for j in range(len(b2)) if _all_inside(p2[j], w, h)]
-                    n_dropped += len(b2) - len(keep)
-                    if not keep:
-                        continue
-                    if tmp_dir is None:
-                        out_xml.parent.mkdir(parents=True, exist_ok=True)
-                        tmp_dir = Path(tempfile.mkdtemp(dir=out_xml.parent,
-                                                        prefix=f".{aug_dir.name}.", suffix=".tmp"))
-                        (tmp_dir / MARKER).write_text(_MARKER_TEXT, encoding="utf-8")
-                    name = f"{base}_aug{k:0{max(2, len(str(augment - 1)))}d}.png"
-                    (tmp_dir / name).write_bytes(_encode_png(g2))
-                    samples += [FaceSample(aug_dir / name, tuple(b2[j]), p2[j]) for j in keep]
-                    n_aug += 1
-                    n_aug_faces += len(keep)
-                    written += 1
-            if progress:
-                extra = f", {written} augmented" if augment else ""
-                print(f"[{i + 1}/{len(images)}] {path.name}: {len(boxes)} face(s){extra}",
-                      file=sys.stderr)
+            name = f"{base}_aug{k:0{max(2, len(str(self.augment - 1)))}d}.png"
+            (self._variants_dir() / name).write_bytes(_encode_png(g2))
+            self.samples += [FaceSample(self.paths.aug_dir / name, tuple(b2[j]), p2[j])
+                             for j in keep]
+            self.n_aug += 1
+            self.n_aug_faces += len(keep)
+            written += 1
+        return written
 
-        if n_faces == 0 and not allow_empty:
-            raise NoFaceError(f"the {detector} detector found no face in any of the "
-                              f"{len(images)} image(s) in {src_dir}; nothing to label "
-                              "(no dataset written)")
-        comment = (f"landmarks by teacher {teacher_name} ({n_points} points), faces by the "
-                   f"{detector} detector")
-        if augment:
-            comment += (f"; {augment} augmented variant(s) per image: flip {aug.flip_prob:g}, "
-                        f"rotation +-{aug.max_rotation:g} deg, scale {aug.scale_range[0]:g}.."
-                        f"{aug.scale_range[1]:g}, brightness {aug.brightness_range[0]:+d}.."
-                        f"{aug.brightness_range[1]:+d}, border {aug.border}, seed {aug.seed}")
-        comment += "; written by hwcodesign distill"
-        _commit(samples, out_xml, tmp_dir, aug_dir if replace_old else None, aug_dir, comment)
-        tmp_dir = None
-    finally:
-        if tmp_dir is not None:
-            shutil.rmtree(tmp_dir, ignore_errors=True)
-    return DistillReport(len(images), without, n_faces, n_aug, out_xml, n_aug_faces, n_dropped,
-                         skipped, aug_dir if n_aug else None, src_dir)
+    def _variants_dir(self) -> Path:
+        """The temporary folder of the augmented images (made, with its marker, at first use)."""
+        if self.tmp_dir is None:
+            parent = self.paths.out_xml.parent
+            parent.mkdir(parents=True, exist_ok=True)
+            self.tmp_dir = Path(tempfile.mkdtemp(dir=parent, prefix=f".{self.paths.aug_dir.name}.",
+                                                 suffix=".tmp"))
+            (self.tmp_dir / MARKER).write_text(_MARKER_TEXT, encoding="utf-8")
+        return self.tmp_dir
+
+
+def _comment(teacher_name: str, n_points: int, detector: str, augment: int,
+             aug: Augmentation) -> str:
+    """The XML's comment: who labelled the faces and how the variants were drawn."""
+    comment = (f"landmarks by teacher {teacher_name} ({n_points} points), faces by the "
+               f"{detector} detector")
+    if augment:
+        comment += (f"; {augment} augmented variant(s) per image: flip {aug.flip_prob:g}, "
+                    f"rotation +-{aug.max_rotation:g} deg, scale {aug.scale_range[0]:g}.."
+                    f"{aug.scale_range[1]:g}, brightness {aug.brightness_range[0]:+d}.."
+                    f"{aug.brightness_range[1]:+d}, border {aug.border}, seed {aug.seed}")
+    return comment + "; written by hwcodesign distill"
 
 
 def _commit(samples, out_xml: Path, tmp_dir: Path | None, replace: Path | None, aug_dir: Path,

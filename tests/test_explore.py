@@ -37,7 +37,8 @@ def test_bundled_default_space_is_valid_and_varies_the_issue_dimensions():
 
 
 @pytest.mark.parametrize("change, words", [
-    ({"train": {"tree_dept": 3}}, ["train.tree_dept", "allowed in train", "tree_depth"]),
+    ({"train": {"tree_dept": 3}}, ["unknown field 'train.tree_dept'; known fields: ",
+                                   "tree_depth"]),
     ({"train": {"tree_depth": [2, 20]}}, ["train.tree_depth", "[1, 16]"]),
     ({"train": {"nu": {"low": 0.0, "high": 0.5}}}, ["train.nu", "(0.0, 1.0]"]),
     ({"quant": {"leaf_bits": 40}}, ["quant.leaf_bits", "[4, 24]"]),
@@ -51,7 +52,14 @@ def test_bundled_default_space_is_valid_and_varies_the_issue_dimensions():
     ({"objectives": ["nme_fixed", "speed"]}, ["objective 'speed'", "latency_ms"]),
     ({"budgets": ["latency_ms < fast"]}, ["latency_ms < fast", "not a number"]),
     ({"budgets": ["nme_fixed <= target"]}, ["'target'", "bram18"]),
-    ({"colour": 1}, ["unknown key 'colour'", "color_by"]),
+    ({"colour": 1}, ["unknown field 'colour'; known fields: ", "color_by"]),
+    ({"train": {"cascade_depth": 4.0}}, ["train.cascade_depth must be an integer in [1, 1000]",
+                                         "got 4.0"]),
+    ({"train": {"nu": {"low": 0.1, "high": 0.2, "step": -1}}},
+     ["train.nu.step must be a number > 0, got -1"]),
+    ({"hls": {"clock_mhz": 1500}}, ["hls.clock_mhz must be a number in (0, 1000]"]),
+    ({"seed": 2**31}, ["seed must be an integer in [0, 2147483648), got 2147483648"]),
+    ({"data": {"train": 3}}, ["data: train must be an imglab XML path or 'default', got 3"]),
     ({"cnn": {"model": "digits"}}, ["section 'cnn'", "kind ert"]),
     ({"sampler": "grid", "train": {"nu": {"low": 0.05, "high": 0.2}}}, ["train.nu", "grid"]),
 ])

@@ -1,32 +1,49 @@
 """The per-section schema of a search space: which keys each section has and what values each
-key allows.  A value is checked by building the real option object (``TrainOptions``,
-``QuantSpec``, ``HLSDesign``) with it, so the allowed ranges are the toolchain's own and the
-message names the key and its range.
+key allows.
+
+Every value is checked against a :mod:`hwcodesign.config` constraint with the toolchain's own
+messages (``"search space: train.nu must be a number in (0.0, 1.0], got 0.0"``).  For the
+sections that set an option object (``TrainOptions``, ``QuantSpec``, ``HLSDesign``) the
+constraint is the option's own, and the object is then built with the value, so that its
+rules between fields (against the defaults of the others) are the toolchain's too.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from typing import Any
 
+from ..config import Choice, Constraint, Integer, Real, check_value
 from ..errors import ConfigError
 
 LEAF_CODEBOOK_METHODS = ("none", "vq", "dl")
 CNN_MODELS = ("digits",)
+#: ``quant.coordinate_bits``: shape_bits with shape_frac = bits - 4
+COORDINATE_BITS = Integer(16, 32)
+
+WHAT = "search space"
 
 
-def _option_check(make: Callable[[str, Any], Any]):
-    """A value check that builds the real option object and reports its error under the
-    search-space key."""
+def constraint_check(constraint: Constraint):
+    """A value check ``check(name, value)`` of one key: the value as ``constraint`` stores it,
+    or ConfigError ``"search space: <name> must be ..., got ..."``."""
+    def check(name: str, value):
+        return check_value(WHAT, name, value, constraint)
+    return check
+
+
+def _option_check(constraint_of: Callable[[str], Constraint], make: Callable[[str, Any], Any]):
+    """A value check of a key that sets an option object: the option's constraint, then the
+    object built by ``make(key, value)`` (its cross-field rules); the value is kept as it is."""
     def check(name: str, value):
         if value is None or isinstance(value, (list, dict)):
-            raise ConfigError(f"search space: {name} must be a scalar value here, got "
-                              f"{value!r}")
+            raise ConfigError(f"{WHAT}: {name} must be a scalar value here, got {value!r}")
+        key = name.rsplit(".", 1)[-1]
+        check_value(WHAT, name, value, constraint_of(key))
         try:
-            make(name.rsplit(".", 1)[-1], value)
+            make(key, value)
         except ConfigError as exc:
-            raise ConfigError(f"search space: {name}: {exc}") from None
+            raise ConfigError(f"{WHAT}: {name}: {exc}") from None
         return value
     return check
 
@@ -36,7 +53,8 @@ def _train_schema() -> dict:
 
     names = [n for n in TrainOptions.option_names() if n not in ("progress",)]
     defaults = TrainOptions()
-    check = _option_check(lambda key, v: TrainOptions.from_mapping({key: v}))
+    check = _option_check(TrainOptions.constraint,
+                          lambda key, v: TrainOptions.from_mapping({key: v}))
     out = {}
     for n in names:
         default = getattr(defaults, "lambda_" if n == "lambda" else n)
@@ -52,13 +70,18 @@ def _quant_make(key: str, value):
     return QuantSpec(**{key: value})
 
 
+def _quant_constraint(key: str) -> Constraint:
+    from ..quantize import QuantSpec
+
+    return COORDINATE_BITS if key == "coordinate_bits" else QuantSpec.constraint(key)
+
+
 def coordinate_spec(bits) -> dict:
     """QuantSpec fields for ``coordinate_bits``: ``shape_bits = bits`` with ``shape_frac =
     bits - 4`` (the default 32 / 28 split: 2 integer bits of headroom, sign, guard)."""
     from ..quantize import QuantSpec
 
-    if isinstance(bits, bool) or not isinstance(bits, int) or not 16 <= bits <= 32:
-        raise ConfigError(f"coordinate_bits must be an integer in [16, 32], got {bits!r}")
+    bits = check_value(WHAT, "quant.coordinate_bits", bits, COORDINATE_BITS)
     fields = {"shape_bits": bits, "shape_frac": bits - 4}
     QuantSpec(**fields)
     return fields
@@ -69,47 +92,20 @@ def _quant_schema() -> dict:
 
     from ..quantize import QuantSpec
 
-    check = _option_check(_quant_make)
+    check = _option_check(_quant_constraint, _quant_make)
     out = {"coordinate_bits": (check, True)}
     for f in fields(QuantSpec):
         out[f.name] = (check, f.type in ("int", int))
     return out
 
 
-def _choice_check(allowed: tuple):
-    def check(name: str, value):
-        if value not in allowed:
-            raise ConfigError(f"search space: {name} must be one of {', '.join(allowed)}, got "
-                              f"{value!r}")
-        return value
-    return check
-
-
-def _int_check(lo: int, hi: int):
-    def check(name: str, value):
-        if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-            raise ConfigError(f"search space: {name} = {value!r} is outside its allowed range "
-                              f"[{lo}, {hi}] (integers)")
-        return value
-    return check
-
-
-def _float_check(lo: float, hi: float, lo_open: bool = False):
-    def check(name: str, value):
-        ok = isinstance(value, (int, float)) and not isinstance(value, bool) and \
-            math.isfinite(value) and (value > lo if lo_open else value >= lo) and value <= hi
-        if not ok:
-            raise ConfigError(f"search space: {name} = {value!r} is outside its allowed range "
-                              f"{'(' if lo_open else '['}{lo}, {hi}]")
-        return float(value)
-    return check
-
-
 def _leaf_codebook_schema() -> dict:
-    return {"method": (_choice_check(LEAF_CODEBOOK_METHODS), False),
-            "codewords": (_int_check(2, 65536), True),
-            "atoms": (_int_check(1, 4096), True),
-            "nonzeros": (_int_check(1, 32), True)}
+    from ..quantize.leaf_codebooks import LeafCodebookSpec
+
+    # the spec's own ranges; "none" (no codebook) is a choice of the space only
+    return {"method": (constraint_check(Choice(LEAF_CODEBOOK_METHODS)), False),
+            **{key: (constraint_check(LeafCodebookSpec.constraint(key)), True)
+               for key in ("codewords", "atoms", "nonzeros")}}
 
 
 def _hls_schema() -> dict:
@@ -117,24 +113,31 @@ def _hls_schema() -> dict:
 
     from ..cost import HLSDesign
 
-    check = _option_check(lambda key, v: HLSDesign.from_mapping({key: v}))
+    check = _option_check(HLSDesign.constraint, lambda key, v: HLSDesign.from_mapping({key: v}))
     out = {}
     for f in fields(HLSDesign):
         out[f.name] = (check, f.type in ("int", int))
     return out
 
 
+#: the keys of the cnn section and their values
+CNN_CONSTRAINTS = {
+    "model": Choice(CNN_MODELS),
+    "method": Choice(("vq", "dl")),
+    "subspace_dim": Integer(1, 4096),
+    "ratio": Real(1.0, 1e6, as_float=True),
+    "c": Real(0.0, 1e3, closed="right", as_float=True),
+    "alpha": Integer(1, 64),
+    "finetune_epochs": Integer(0, 1000),
+    "train_epochs": Integer(0, 1000),
+    "lr": Real(0.0, 10.0, closed="right", as_float=True),
+    "seed": Integer(0, 2**31 - 1),
+}
+
+
 def _cnn_schema() -> dict:
-    return {"model": (_choice_check(CNN_MODELS), False),
-            "method": (_choice_check(("vq", "dl")), False),
-            "subspace_dim": (_int_check(1, 4096), True),
-            "ratio": (_float_check(1.0, 1e6), False),
-            "c": (_float_check(0.0, 1e3, lo_open=True), False),
-            "alpha": (_int_check(1, 64), True),
-            "finetune_epochs": (_int_check(0, 1000), True),
-            "train_epochs": (_int_check(0, 1000), True),
-            "lr": (_float_check(0.0, 10.0, lo_open=True), False),
-            "seed": (_int_check(0, 2**31 - 1), True)}
+    return {key: (constraint_check(c), isinstance(c, Integer))
+            for key, c in CNN_CONSTRAINTS.items()}
 
 
 #: section name -> a function building {key: (value check, integer?)}

@@ -40,6 +40,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..config import (
+    Boolean,
+    Choice,
+    Fields,
+    Integer,
+    Real,
+    String,
+    check_known,
+    check_value,
+    expect_mapping,
+    unknown_field,
+)
 from ..errors import ConfigError
 from .schema import CNN_MODELS, CONDITIONS, SCHEMAS, coordinate_spec
 
@@ -78,6 +90,7 @@ _TOP_KEYS = ("name", "kind", "target", "data", "trials", "sampler", "seed", "obj
              "budgets", "color_by", "train", "quant", "leaf_codebook", "hls", "cnn",
              "description")
 _SECTIONS = {"ert": ("train", "quant", "leaf_codebook", "hls"), "cnn": ("cnn",)}
+_STEP = Real(0, None, closed="neither")
 _BUDGET = re.compile(r"^\s*([a-z_0-9]+)\s*(<=|>=|<|>)\s*(\S+)\s*$")
 
 
@@ -145,14 +158,12 @@ def _dimension(name: str, value, check: Callable[[str, Any], Any], integer: bool
             raise ConfigError(f"search space: {name} range ends must be numbers")
         if low > high:
             raise ConfigError(f"search space: {name} range has low {low} > high {high}")
-        step, log = value.get("step"), value.get("log", False)
-        if step is not None and (isinstance(step, bool) or not isinstance(step, (int, float))
-                                 or step <= 0):
-            raise ConfigError(f"search space: {name}.step must be a positive number, got "
-                              f"{step!r}")
-        if not isinstance(log, bool) or (log and (step is not None or low <= 0)):
-            raise ConfigError(f"search space: {name}.log must be true or false, needs low > 0 "
-                              "and no step")
+        step = value.get("step")
+        if step is not None:
+            step = check_value("search space", f"{name}.step", step, _STEP)
+        log = check_value("search space", f"{name}.log", value.get("log", False), Boolean())
+        if log and (step is not None or low <= 0):
+            raise ConfigError(f"search space: {name}.log needs low > 0 and no step")
         if integer and (step is not None and not float(step).is_integer()):
             raise ConfigError(f"search space: {name}.step must be an integer, got {step!r}")
         return Dimension(name, None, low, high, step, log, integer)
@@ -291,32 +302,62 @@ def _need(cond: bool, msg: str) -> None:
         raise ConfigError(msg)
 
 
+#: the scalar top-level keys and their values
+_SCALARS = {
+    "name": String(r"[A-Za-z0-9_.\-]{1,64}",
+                   description="1-64 letters, digits, '.', '_' or '-'"),
+    "target": String(r"(?s).+", description="a target name or path"),
+    "trials": Integer(1, 100_000),
+    "sampler": Choice(SAMPLERS),
+    "seed": Integer(0, 2**31, closed="left"),
+}
+_KIND = Choice(KINDS)
+_DATA = Fields({k: String(r"(?s).+", description="an imglab XML path or 'default'")
+                for k in ("train", "validation")})
+_DEFAULT_OBJECTIVES = {"ert": ["nme_fixed", "latency_ms", "bram18"], "cnn": ["error", "macs"]}
+
+
 def space_from_mapping(data, source: str = "search space") -> SearchSpace:
-    """Validate a parsed YAML mapping as a :class:`SearchSpace`."""
+    """Validate a parsed YAML mapping as a :class:`SearchSpace`; ConfigError naming
+    ``source`` and the key for anything the schema does not allow."""
     where = source
-    _need(isinstance(data, dict), f"{where}: a search space must be a mapping")
-    unknown = [k for k in data if k not in _TOP_KEYS]
-    _need(not unknown, f"{where}: unknown key {unknown[0]!r}; allowed keys: "
-          + ", ".join(_TOP_KEYS) if unknown else "")
-    kind = data.get("kind", "ert")
-    _need(kind in KINDS, f"{where}: kind must be one of {', '.join(KINDS)}, got {kind!r}")
-    name = data.get("name", f"{kind}-study")
-    _need(isinstance(name, str) and bool(re.fullmatch(r"[A-Za-z0-9_.\-]{1,64}", name)),
-          f"{where}: name must be 1-64 letters, digits, '.', '_' or '-', got {name!r}")
-    target = data.get("target", "zcu104")
-    _need(isinstance(target, str) and bool(target), f"{where}: target must be a target name "
-          f"or path, got {target!r}")
-    trials = data.get("trials", 20)
-    _need(isinstance(trials, int) and not isinstance(trials, bool) and 1 <= trials <= 100_000,
-          f"{where}: trials = {trials!r} is outside its allowed range [1, 100000]")
-    sampler = data.get("sampler", "nsga2")
-    _need(sampler in SAMPLERS, f"{where}: sampler must be one of {', '.join(SAMPLERS)}, got "
-          f"{sampler!r}")
-    seed = data.get("seed", 0)
-    _need(isinstance(seed, int) and not isinstance(seed, bool) and 0 <= seed < 2**31,
-          f"{where}: seed = {seed!r} is outside its allowed range [0, 2^31)")
-    defaults = {"ert": ["nme_fixed", "latency_ms", "bram18"], "cnn": ["error", "macs"]}[kind]
-    objectives = data.get("objectives", defaults)
+    expect_mapping(where, data)
+    check_known(where, data, _TOP_KEYS)
+    kind = check_value(where, "kind", data.get("kind", "ert"), _KIND)
+    scalars = _scalars(data, kind, where)
+    objectives = _objectives(data, kind, where)
+    budgets = [parse_budget(b, kind, where) for b in _budget_texts(data, where)]
+    data_cfg = _data_config(data, kind, where)
+    dims = _dimensions(data, kind, where)
+    _check_kind_dimensions(dims, kind, where)
+    color_by = data.get("color_by")
+    if color_by is not None:
+        _need(color_by in dims, f"{where}: color_by {color_by!r} is not a parameter of the "
+              "space; parameters: " + ", ".join(dims))
+    if scalars["sampler"] == "grid":
+        for n in dims:
+            dims[n].grid_values()  # a continuous range cannot be a grid
+    raw = {k: copy.deepcopy(v) for k, v in data.items()}
+    raw.update({"name": scalars["name"], "kind": kind, **scalars,
+                "objectives": list(objectives), "budgets": [b.text for b in budgets]})
+    if kind == "ert":
+        raw["data"] = data_cfg
+    return SearchSpace(kind=kind, **scalars, data=data_cfg, objectives=list(objectives),
+                       budgets=budgets, dimensions=dims, color_by=color_by,
+                       description=str(data.get("description", "")), source=source, raw=raw)
+
+
+def _scalars(data, kind: str, where: str) -> dict:
+    """name, target, trials, sampler and seed, checked, with their defaults."""
+    defaults = {"name": f"{kind}-study", "target": "zcu104", "trials": 20, "sampler": "nsga2",
+                "seed": 0}
+    return {key: check_value(where, key, data.get(key, defaults[key]), c)
+            for key, c in _SCALARS.items()}
+
+
+def _objectives(data, kind: str, where: str) -> list:
+    """The objectives: distinct metric names of ``kind`` (its default list if absent)."""
+    objectives = data.get("objectives", _DEFAULT_OBJECTIVES[kind])
     _need(isinstance(objectives, list) and objectives and all(isinstance(o, str)
                                                               for o in objectives),
           f"{where}: objectives must be a non-empty list of metric names")
@@ -324,24 +365,30 @@ def space_from_mapping(data, source: str = "search space") -> SearchSpace:
         _need(o in METRICS[kind], f"{where}: objective {o!r} is not a {kind} metric; known: "
               + ", ".join(METRICS[kind]))
     _need(len(set(objectives)) == len(objectives), f"{where}: objectives repeat a metric")
-    budgets_raw = data.get("budgets", []) or []
-    _need(isinstance(budgets_raw, list), f"{where}: budgets must be a list of "
+    return objectives
+
+
+def _budget_texts(data, where: str) -> list:
+    budgets = data.get("budgets", []) or []
+    _need(isinstance(budgets, list), f"{where}: budgets must be a list of "
           "'METRIC <= BOUND' strings")
-    budgets = [parse_budget(b, kind, where) for b in budgets_raw]
+    return budgets
+
+
+def _data_config(data, kind: str, where: str) -> dict:
+    """The train and validation datasets of an ert space ('default' unless given)."""
     data_cfg = data.get("data", {}) or {}
-    if kind == "ert":
-        _need(isinstance(data_cfg, dict) and all(k in ("train", "validation")
-                                                 for k in data_cfg),
-              f"{where}: data must be a mapping with train and validation (imglab XML paths "
-              "or 'default')")
-        data_cfg = {"train": data_cfg.get("train", "default"),
-                    "validation": data_cfg.get("validation", "default")}
-        for k, v in data_cfg.items():
-            _need(isinstance(v, str) and bool(v), f"{where}: data.{k} must be a path or "
-                  f"'default', got {v!r}")
-    else:
+    if kind != "ert":
         _need(not data_cfg, f"{where}: data applies to kind ert only (the cnn model brings "
               "its data)")
+        return data_cfg
+    check_value(where, "data", data_cfg, _DATA)
+    return {"train": data_cfg.get("train", "default"),
+            "validation": data_cfg.get("validation", "default")}
+
+
+def _dimensions(data, kind: str, where: str) -> dict[str, Dimension]:
+    """The dimensions of every section present, in section order."""
     dims: dict[str, Dimension] = {}
     allowed_sections = _SECTIONS[kind]
     for sec in ("train", "quant", "leaf_codebook", "hls", "cnn"):
@@ -349,55 +396,49 @@ def space_from_mapping(data, source: str = "search space") -> SearchSpace:
             continue
         _need(sec in allowed_sections, f"{where}: section {sec!r} does not apply to kind "
               f"{kind} (sections: {', '.join(allowed_sections)})")
-        values = data[sec] or {}
-        _need(isinstance(values, dict), f"{where}: {sec} must be a mapping of key: value")
-        schema = SCHEMAS[sec]()
-        for key, value in values.items():
-            full = f"{sec}.{key}"
-            if key not in schema:
-                raise ConfigError(f"{where}: unknown key {full!r}; allowed in {sec}: "
-                                  + ", ".join(schema))
-            check, integer = schema[key]
-            if sec == "cnn" and key == "ratio" and isinstance(value, dict) and \
-                    not {"low", "high"} <= set(value):
-                for layer, v in value.items():
-                    _need(isinstance(layer, str) and bool(layer),
-                          f"{where}: cnn.ratio keys must be layer names or patterns")
-                    dims[f"cnn.ratio.{layer}"] = _located(where, _dimension,
-                                                          f"cnn.ratio.{layer}", v, check,
-                                                          integer)
-                continue
-            dims[full] = _located(where, _dimension, full, value, check, integer)
+        values = expect_mapping(f"{where}: {sec}", data[sec] or {})
+        dims.update(_section_dimensions(sec, values, where))
+    return dims
+
+
+def _section_dimensions(sec: str, values, where: str) -> dict[str, Dimension]:
+    """The dimensions of one section, each key checked against the section's schema
+    (``cnn.ratio`` may be a mapping of layer names / patterns to dimensions)."""
+    schema = SCHEMAS[sec]()
+    dims = {}
+    for key, value in values.items():
+        full = f"{sec}.{key}"
+        if key not in schema:
+            raise unknown_field(where, full, schema)
+        check, integer = schema[key]
+        if sec == "cnn" and key == "ratio" and isinstance(value, dict) and \
+                not {"low", "high"} <= set(value):
+            for layer, v in value.items():
+                _need(isinstance(layer, str) and bool(layer),
+                      f"{where}: cnn.ratio keys must be layer names or patterns")
+                name = f"cnn.ratio.{layer}"
+                dims[name] = _located(where, _dimension, name, v, check, integer)
+            continue
+        dims[full] = _located(where, _dimension, full, value, check, integer)
+    return dims
+
+
+def _check_kind_dimensions(dims: dict, kind: str, where: str) -> None:
+    """ert: no leaf codebook unless chosen, and every quant combination a valid spec; cnn:
+    the model, method and ratio given, c and alpha only with method dl."""
     if kind == "ert":
         dims.setdefault("leaf_codebook.method", Dimension("leaf_codebook.method", ("none",)))
         _check_quant_combinations(dims, where)
-    else:
-        _need("cnn.model" in dims, f"{where}: cnn.model is required (one of "
-              f"{', '.join(CNN_MODELS)})")
-        _need("cnn.method" in dims, f"{where}: cnn.method is required (vq and/or dl)")
-        methods = dims["cnn.method"].choices
-        for key in ("c", "alpha"):
-            _need(f"cnn.{key}" not in dims or "dl" in methods,
-                  f"{where}: cnn.{key} applies to method dl only")
-        _need(any(k == "cnn.ratio" or k.startswith("cnn.ratio.") for k in dims),
-              f"{where}: cnn.ratio is required")
-    color_by = data.get("color_by")
-    if color_by is not None:
-        _need(color_by in dims, f"{where}: color_by {color_by!r} is not a parameter of the "
-              "space; parameters: " + ", ".join(dims))
-    if sampler == "grid":
-        for n in dims:
-            dims[n].grid_values()  # a continuous range cannot be a grid
-    raw = {k: copy.deepcopy(v) for k, v in data.items()}
-    raw.update({"name": name, "kind": kind, "target": target, "trials": trials,
-                "sampler": sampler, "seed": seed, "objectives": list(objectives),
-                "budgets": [b.text for b in budgets]})
-    if kind == "ert":
-        raw["data"] = data_cfg
-    return SearchSpace(name=name, kind=kind, target=target, data=data_cfg, trials=trials,
-                       sampler=sampler, seed=seed, objectives=list(objectives),
-                       budgets=budgets, dimensions=dims, color_by=color_by,
-                       description=str(data.get("description", "")), source=source, raw=raw)
+        return
+    _need("cnn.model" in dims, f"{where}: cnn.model is required (one of "
+          f"{', '.join(CNN_MODELS)})")
+    _need("cnn.method" in dims, f"{where}: cnn.method is required (vq and/or dl)")
+    methods = dims["cnn.method"].choices
+    for key in ("c", "alpha"):
+        _need(f"cnn.{key}" not in dims or "dl" in methods,
+              f"{where}: cnn.{key} applies to method dl only")
+    _need(any(k == "cnn.ratio" or k.startswith("cnn.ratio.") for k in dims),
+          f"{where}: cnn.ratio is required")
 
 
 def _located(where: str, fn, *args):

@@ -85,6 +85,6 @@ def test_export_refuses_gpu_targets_and_bad_specs(dlib_model_path, tmp_path, cap
     bad.write_text("leaf_bits: 99\n")
     assert main(["export", "hls", model, "--target", "zcu104", "--quant", str(bad), "--out",
                  str(tmp_path / "p")]) == 2
-    assert "leaf_bits = 99 is outside" in capsys.readouterr().err
+    assert "leaf_bits must be an integer in [4, 24], got 99" in capsys.readouterr().err
     assert not (tmp_path / "p").exists()
     assert main(["verify", str(tmp_path), "--latency-budget-ms", "-3"]) == 2

@@ -200,7 +200,7 @@ def test_cli_train_with_config_and_overrides(train_xml, test_xml, tmp_path, caps
     assert main(["info", str(out), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["tree_depth"] == 2
     assert main(["train", str(train_xml), "--out", str(tmp_path / "x.dat"), "--nu", "3"]) == 2
-    assert "nu = 3.0 is outside" in capsys.readouterr().err
+    assert "nu must be a number in (0.0, 1.0], got 3.0" in capsys.readouterr().err
     assert not (tmp_path / "x.dat").exists()
 
 

@@ -116,7 +116,7 @@ class ERTTrainer:
         self.options = TrainOptions(**options)
 
     @classmethod
-    def from_mapping(cls, values: dict, source: str = "options") -> ERTTrainer:
+    def from_mapping(cls, values: dict, source: str | None = None) -> ERTTrainer:
         """From user-facing option names (``lambda``, not ``lambda_``), e.g. a YAML mapping."""
         trainer = cls()
         trainer.options = TrainOptions.from_mapping(values, source)

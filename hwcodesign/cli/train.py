@@ -61,7 +61,7 @@ class Train(Command):
             if value is not None:
                 options[name] = value
         options.setdefault("progress", not args.quiet)
-        trainer = ERTTrainer.from_mapping(options, args.config or "options")
+        trainer = ERTTrainer.from_mapping(options, args.config)
         start = time.perf_counter()
         model = trainer.fit(args.data, allow_outside=args.allow_outside)
         seconds = time.perf_counter() - start

@@ -34,19 +34,20 @@ def test_ruff_check_is_clean():
 # imports: no cycle (deferred imports inside functions included), stages downstream only
 
 #: rank of each top-level module or package of hwcodesign: a module may import only modules of
-#: a lower rank (or of its own package).  Ranks 0 and 1 are the shared helpers every stage may
+#: a lower rank (or of its own package).  Ranks 0 to 2 are the shared helpers every stage may
 #: use ("" is the package itself, for ``__version__``).
 STAGE_RANK = {
     "": 0, "errors": 0,
-    "_io": 1, "resources": 1, "bitwidth": 1, "config": 1, "codebook_fit": 1,
-    "data": 2,
-    "ert": 3, "cnn": 3,
-    "quantize": 4,
-    "emit": 5, "cost": 5,
-    "verify": 6,
-    "pipeline": 7,
-    "explore": 8, "dsm": 8,
-    "cli": 9, "__main__": 10,
+    "_io": 1,
+    "resources": 2, "bitwidth": 2, "config": 2, "codebook_fit": 2,
+    "data": 3,
+    "ert": 4, "cnn": 4,
+    "quantize": 5,
+    "emit": 6, "cost": 6,
+    "verify": 7,
+    "pipeline": 8,
+    "explore": 9, "dsm": 9,
+    "cli": 10, "__main__": 11,
 }
 
 

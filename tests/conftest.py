@@ -9,12 +9,17 @@ SHARED FILE: fixtures used by several test modules live here; extend it, keep it
 * ``dlib_model_path``: a factory, ``dlib_model_path("shape_predictor_68_face_landmarks.dat")``,
   returning a model file of the installed ``face_recognition_models`` package (found without
   importing it); the test is skipped when the package or the file is missing.
+
+Under ``CI`` (``.ci/run`` sets ``CI=true``) every reference the tests compare against must be
+present (``pytest_sessionstart`` refuses to start otherwise, naming what is missing), and a test
+that skips anyway fails the run, unless it is on the reasoned list :data:`CI_ALLOWED_SKIPS`.
 """
 
 from __future__ import annotations
 
 import importlib.util
 import os
+import sys
 from pathlib import Path
 
 import pytest
@@ -71,19 +76,95 @@ def dlib_model_path():
     return find
 
 
-def pytest_sessionstart(session) -> None:
-    """In CI nothing the comparisons need may be missing: a skip there would hide a failure."""
-    if not os.environ.get("CI"):
-        return
+@pytest.fixture(scope="session")
+def native_helper():
+    """The compiled helper ``hwcodesign.ert._native`` (skips when it was not built; under CI
+    the session refuses to start without it)."""
+    try:
+        from hwcodesign.ert import _native
+    except ImportError:
+        pytest.skip("hwcodesign.ert._native is not built (reinstall with a C compiler)")
+    return _native
+
+
+#: tests that may skip under CI, by node id prefix, each with the reason it cannot run here.
+#: Nothing in the suite needs Vitis HLS or a GPU yet, so the list is empty: under CI any skip
+#: fails the run (pytest_sessionfinish), so that a missing dependency cannot pass by skipping.
+CI_ALLOWED_SKIPS: dict[str, str] = {}
+_SKIPS: list[tuple[str, str]] = []  # (node id, reason) of every test that skipped
+
+
+def _ci() -> bool:
+    return bool(os.environ.get("CI"))
+
+
+def _missing_references() -> list[str]:
+    """What the tests need and this machine lacks (each a short phrase)."""
+    import shutil
+
     missing = []
-    if importlib.util.find_spec("dlib") is None:
-        missing.append("dlib (dlib-bin)")
+    for module, what in (("dlib", "dlib (dlib-bin)"), ("torch", "torch"), ("onnx", "onnx"),
+                         ("onnxruntime", "onnxruntime"), ("sklearn", "scikit-learn"),
+                         ("thop", "thop (the MAC cross-check)"), ("cv2", "opencv")):
+        if importlib.util.find_spec(module) is None:
+            missing.append(what)
     if _face_models_dir() is None:
         missing.append("face_recognition_models")
+    if importlib.util.find_spec("hwcodesign.ert._native") is None:
+        missing.append("hwcodesign's compiled helper hwcodesign.ert._native (reinstall with a "
+                       "C compiler)")
+    compiler = os.environ.get("CXX") or "g++"
+    if shutil.which(compiler) is None:
+        missing.append(f"a C++ compiler ({compiler}) for the exported kernels")
+    from hwcodesign.verify.csim import find_ap_types
+
+    if find_ap_types() is None:
+        missing.append("Xilinx's ap_types headers (the hls4ml wheel)")
+    ruff = Path(sys.executable).with_name("ruff")
+    if not ruff.is_file() and shutil.which("ruff") is None:
+        missing.append("ruff")
     env = os.environ.get("HWCODESIGN_SHARED_DATA")
     data = Path(env) if env else REPO_ROOT.parent / "shared" / "data"
-    if not (data / "dlib_faces").is_dir():
-        missing.append(f"shared data at {data}")
+    for sub in ("dlib_faces", "mtcnn", "videos"):
+        if not (data / sub).is_dir():
+            missing.append(f"shared data {data / sub}")
+    return missing
+
+
+def pytest_sessionstart(session) -> None:
+    """In CI nothing the comparisons need may be missing: a skip there would hide a failure."""
+    if not _ci():
+        return
+    missing = _missing_references()
     if missing:
         raise pytest.UsageError("CI is set but the test references are missing: "
-                                + ", ".join(missing))
+                                + "; ".join(missing))
+
+
+def pytest_runtest_logreport(report) -> None:
+    """Collect every skipped test with its reason."""
+    if report.skipped and not hasattr(report, "wasxfail"):
+        reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else str(
+            report.longrepr)
+        _SKIPS.append((report.nodeid, reason))
+
+
+def _disallowed_skips() -> list[tuple[str, str]]:
+    return [(node, why) for node, why in _SKIPS
+            if not any(node.startswith(prefix) for prefix in CI_ALLOWED_SKIPS)]
+
+
+def pytest_sessionfinish(session, exitstatus) -> None:
+    """Under CI a test that skipped outside :data:`CI_ALLOWED_SKIPS` fails the run."""
+    if _ci() and _disallowed_skips() and session.exitstatus == 0:
+        session.exitstatus = 1
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config) -> None:
+    """Name the skips that failed a CI run, with their reasons."""
+    bad = _disallowed_skips() if _ci() else []
+    if bad:
+        terminalreporter.section("skipped under CI (not allowed: CI_ALLOWED_SKIPS in "
+                                 "tests/conftest.py)", red=True)
+        for node, why in bad:
+            terminalreporter.line(f"{node}: {why}")

@@ -43,9 +43,8 @@ def test_model_we_write_loads_in_dlib_and_predicts_identically(dlib_model_path, 
     assert pred[0].tolist() == [[det.part(k).x, det.part(k).y] for k in range(det.num_parts)]
 
 
-def test_c_and_python_tokenizers_agree(dlib_model_path):
-    if dat_format._c_tokenize is None:
-        pytest.skip("C helper not built")
+def test_c_and_python_tokenizers_agree(dlib_model_path, native_helper):
+    assert dat_format._c_tokenize is native_helper.tokenize
     data = dlib_model_path("shape_predictor_5_face_landmarks.dat").read_bytes()
     c_values, c_lengths = dat_format._tokenize(data, 2)  # after the 2-byte version token
     # the Python twin is slow: compare on a prefix cut at a token boundary
@@ -55,7 +54,8 @@ def test_c_and_python_tokenizers_agree(dlib_model_path):
     assert np.array_equal(c_values[:k], py_values) and np.array_equal(c_lengths[:k], py_lengths)
 
 
-def test_integer_encoding_matches_numpy_twin_and_decodes_back():
+def test_integer_encoding_matches_numpy_twin_and_decodes_back(native_helper):
+    assert dat_format._c_encode is native_helper.encode  # the C encoder is the one compared
     v = np.array([0, 1, -1, 127, 128, 255, 256, -256, 65535, -65536, 2**31, 2**62, 2**63 - 1,
                   -(2**63 - 1)], dtype=np.int64)
     v = np.concatenate([v, np.random.default_rng(0).integers(-2**40, 2**40, 5000)])

@@ -37,10 +37,13 @@ def test_matches_dlib_on_every_shared_face(dlib_model_path, shared_faces, name):
     assert ours.astype(int).tolist() == theirs
 
 
-def test_numpy_backend_equals_c_backend_bit_for_bit(dlib_model_path, shared_faces):
+def test_numpy_backend_equals_c_backend_bit_for_bit(dlib_model_path, shared_faces,
+                                                   native_helper):
     model = load_dat(dlib_model_path("shape_predictor_5_face_landmarks.dat"))
     a = ShapePredictor(model, backend="numpy").predict_many(shared_faces)
-    b = ShapePredictor(model).predict_many(shared_faces)
+    c = ShapePredictor(model, backend="c")
+    assert c.backend == "c"
+    b = c.predict_many(shared_faces)
     assert np.array_equal(a, b)
 
 

@@ -17,7 +17,7 @@ from hwcodesign.cost import (
     bram18_for,
     dsp_for,
     estimate,
-    index_bytes,
+    index_byte_count,
     list_targets,
     load_target,
     operation_counts,
@@ -175,7 +175,8 @@ def test_operation_counts_widths_and_single_landmark():
     assert t["transform_macs"] == 0 and t["output_macs"] == 2
     assert t["bytes_leaves"] == 3 * 2 * 1 and t["bytes_splits"] == 3 * 2 * (2 * 1 + 3)
     assert t["bytes_pool"] == 4 * (1 + 2 * 2)
-    assert (index_bytes(1), index_bytes(256), index_bytes(257), index_bytes(65537)) == (1, 1, 2, 3)
+    assert (index_byte_count(1), index_byte_count(256), index_byte_count(257),
+            index_byte_count(65537)) == (1, 1, 2, 3)
     with pytest.raises(ConfigError, match="unknown field 'leafbits'"):
         operation_counts(1, [(3, 2, 4)], {"leafbits": 8})
     with pytest.raises(ConfigError, match="depth"):

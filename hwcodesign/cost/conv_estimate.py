@@ -34,6 +34,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from ..bitwidth import index_bits
 from ..errors import ConfigError
 from ..quantize.fixed_conv import ConvQuantSpec, FixedConv
 from .fpga_blocks import (
@@ -49,7 +50,6 @@ from .fpga_blocks import (
     capacity_of,
     dsp_for,
     fpga_target,
-    index_bits,
 )
 
 #: pipeline fill of a multiply-accumulate loop and of an add loop

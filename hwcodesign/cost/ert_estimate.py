@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from ..bitwidth import byte_count, index_bits, index_byte_count
 from ..errors import ConfigError
 from .ert_design import HLSDesign, ModelDims, Widths
 from .fpga_blocks import (
@@ -45,12 +46,9 @@ from .fpga_blocks import (
     READ_LATENCY,
     URAM_BITS,
     bram18_for,
-    bytes_of,
     capacity_of,
     dsp_for,
     fpga_target,
-    index_bits,
-    index_bytes,
     uram_for,
 )
 from .targets import FPGATarget, GPUTarget, load_target
@@ -88,18 +86,18 @@ def operation_counts(n_landmarks: int, cascades, widths=None, codebooks=None) ->
 
     Per cascade (T trees of depth d, pool P, N landmarks; multiplies count as MACs):
     transform_macs = 4N + 2 (0 if N == 1), feature_macs = 6P, comparisons = T*d,
-    leaf_adds = T*2N, image_reads = bytes_image = P, bytes_splits = T*d*(2*index_bytes(P) +
+    leaf_adds = T*2N, image_reads = bytes_image = P, bytes_splits = T*d*(2*index_byte_count(P) +
     ceil(threshold_bits/8)), bytes_leaves = T*2N*ceil(leaf_bits/8), bytes_leaf_exps =
     T*ceil(leaf_exponent_bits/8) (the per-leaf shifts, kept on chip), bytes_pool =
-    P*(index_bytes(N) + 2*ceil(delta_bits/8)).  The total adds output_macs = 2N.
+    P*(index_byte_count(N) + 2*ceil(delta_bits/8)).  The total adds output_macs = 2N.
 
     With leaf ``codebooks`` (ModelDims.codebooks) every cascade also counts code_adds,
     decode_macs and bytes_codebook (0 for a plain cascade); a VQ cascade of K codewords reads
-    bytes_leaves = T*index_bytes(K) (the leaves' codes) and bytes_codebook =
+    bytes_leaves = T*index_byte_count(K) (the leaves' codes) and bytes_codebook =
     T*(2N*ceil(codeword_bits/8) + ceil(leaf_exponent_bits/8)) (each codeword and its shift),
     bytes_leaf_exps = 0; a DL cascade of L atoms and alpha non-zeros does code_adds = T*alpha,
     decode_macs = 2N*L, leaf_adds = 2N, and reads bytes_leaves =
-    T*alpha*(index_bytes(L) + ceil(code_bits/8)), bytes_codebook = 2N*L*ceil(atom_bits/8),
+    T*alpha*(index_byte_count(L) + ceil(code_bits/8)), bytes_codebook = 2N*L*ceil(atom_bits/8),
     bytes_leaf_exps = 0.
     """
     dims = ModelDims(n_landmarks, cascades, codebooks or ())
@@ -107,7 +105,7 @@ def operation_counts(n_landmarks: int, cascades, widths=None, codebooks=None) ->
     n = dims.n_landmarks
     per = []
     for t, d, p in dims.cascades:
-        split_bytes = 2 * index_bytes(p) + bytes_of(w.threshold_bits)
+        split_bytes = 2 * index_byte_count(p) + byte_count(w.threshold_bits)
         per.append({
             "transform_macs": 4 * n + 2 if n > 1 else 0,
             "feature_macs": 6 * p,
@@ -116,9 +114,9 @@ def operation_counts(n_landmarks: int, cascades, widths=None, codebooks=None) ->
             "image_reads": p,
             "bytes_image": p,
             "bytes_splits": t * d * split_bytes,
-            "bytes_leaves": t * 2 * n * bytes_of(w.leaf_bits),
-            "bytes_leaf_exps": t * bytes_of(w.leaf_exponent_bits),
-            "bytes_pool": p * (index_bytes(n) + 2 * bytes_of(w.delta_bits)),
+            "bytes_leaves": t * 2 * n * byte_count(w.leaf_bits),
+            "bytes_leaf_exps": t * byte_count(w.leaf_exponent_bits),
+            "bytes_pool": p * (index_byte_count(n) + 2 * byte_count(w.delta_bits)),
         })
     keys = OP_KEYS
     if dims.codebooks:
@@ -130,14 +128,15 @@ def operation_counts(n_landmarks: int, cascades, widths=None, codebooks=None) ->
                 continue
             ops["bytes_leaf_exps"] = 0
             if book[0] == "vq":
-                ops["bytes_leaves"] = t * index_bytes(book[1])
-                ops["bytes_codebook"] = t * (2 * n * bytes_of(w.codeword_bits)
-                                             + bytes_of(w.leaf_exponent_bits))
+                ops["bytes_leaves"] = t * index_byte_count(book[1])
+                ops["bytes_codebook"] = t * (2 * n * byte_count(w.codeword_bits)
+                                             + byte_count(w.leaf_exponent_bits))
             else:
                 _, size, alpha = book
                 ops.update(leaf_adds=2 * n, code_adds=t * alpha, decode_macs=2 * n * size,
-                           bytes_leaves=t * alpha * (index_bytes(size) + bytes_of(w.code_bits)),
-                           bytes_codebook=2 * n * size * bytes_of(w.atom_bits))
+                           bytes_leaves=t * alpha * (index_byte_count(size)
+                                                     + byte_count(w.code_bits)),
+                           bytes_codebook=2 * n * size * byte_count(w.atom_bits))
     total = {k: sum(c[k] for c in per) for k in keys}
     total["output_macs"] = 2 * n
     return {"cascades": per, "total": total}
@@ -473,7 +472,7 @@ def _cycles(dims: ModelDims, w: Widths, design: HLSDesign, storage: str, clock_m
     if storage == "ddr":
         ddr = dict(link, overlap=design.ddr_overlap and design.tree_schedule == "pipelined",
                    bytes_per_face=0)
-    row_bytes = 2 * n * bytes_of(w.leaf_bits)
+    row_bytes = 2 * n * byte_count(w.leaf_bits)
     if design.image_storage == "ddr":   # single-byte reads, DDR_OUTSTANDING in flight per port
         pixels_per_cycle = design.pixel_ports * min(1.0, DDR_OUTSTANDING
                                                     / link["latency_cycles"])

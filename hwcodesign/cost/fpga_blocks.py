@@ -35,21 +35,6 @@ BASE_LUTS, BASE_FFS = 2500, 3000
 M_AXI_LUTS, M_AXI_FFS = 1500, 2000
 
 
-def index_bits(count: int) -> int:
-    """Bits of the narrowest unsigned integer that indexes ``count`` items (at least 1)."""
-    return max(1, (int(count) - 1).bit_length())
-
-
-def index_bytes(count: int) -> int:
-    """Bytes of the narrowest whole-byte unsigned integer that indexes ``count`` items."""
-    return (index_bits(count) + 7) // 8
-
-
-def bytes_of(bits: int) -> int:
-    """Whole bytes of ``bits`` bits."""
-    return (int(bits) + 7) // 8
-
-
 def bram18_for(depth: int, width: int) -> int:
     """BRAM18s for one memory bank of ``depth`` words of ``width`` bits: the best aspect ratio
     of :data:`BRAM18_CONFIGS`, ``ceil(width / w) * ceil(depth / d)`` (0 for an empty one)."""

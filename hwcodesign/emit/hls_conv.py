@@ -28,6 +28,7 @@ import numpy as np
 import yaml
 
 from .. import __version__
+from ..bitwidth import container_bytes, index_bits
 from ..errors import ConfigError, ExportError
 from ..quantize.fixed_conv import FixedConv
 from .hls_project import (
@@ -109,15 +110,6 @@ def default_tb_inputs(fixed: FixedConv, input_size: tuple[int, int], count: int 
 # C text
 
 
-def _bytes(bits: int) -> int:
-    """Bytes of the <cstdint> type that holds ``bits`` bits."""
-    return 1 if bits <= 8 else 2 if bits <= 16 else 4 if bits <= 32 else 8
-
-
-def _bits_unsigned(count: int) -> int:
-    return max(1, (count - 1).bit_length())
-
-
 def kernel_identifier(name: str) -> str:
     """The top function's name for a user's ``name`` (``c_identifier`` minus our own names)."""
     return c_identifier(name, reserved=CONV_KERNEL_NAMES)
@@ -174,14 +166,14 @@ class _Export:
                                   "codewords / atoms, Q WEIGHT_FRAC" if self.structure ==
                                   "codebook" else "dense weights, Q WEIGHT_FRAC"))}
         if self.structure == "codebook":
-            types["rep_index_t"] = (int_type(_bits_unsigned(f.k), False),
+            types["rep_index_t"] = (int_type(index_bits(f.k), False),
                                     "index of a representative (Gamma)")
             types["response_t"] = (int_type(spec.response_bits, True),
                                    f"{spec.response_bits} bits: responses, Q RESPONSE_FRAC")
             if f.method == "dl":
                 types["lam_t"] = (int_type(spec.lam_bits, True),
                                   f"{spec.lam_bits} bits: Lambda coefficients, Q LAM_FRAC")
-                types["lam_index_t"] = (int_type(_bits_unsigned(f.dict_size), False),
+                types["lam_index_t"] = (int_type(index_bits(f.dict_size), False),
                                         "index of an atom (Lambda's rows)")
         types["output_t"] = (int_type(spec.out_bits, True),
                              f"{spec.out_bits} bits: outputs, Q OUT_FRAC")
@@ -424,7 +416,7 @@ def _readme(e: _Export) -> str:
             "T_dl = m^2 (N L_dl + alpha S K_dl)"
         design = _DESIGN_CODEBOOK.format(
             macs=e.macs, formula=f"`{formula}` (m^2 = H W)",
-            response_bytes=f.n_subspaces * f.k * h * w * _bytes(spec.response_bits),
+            response_bytes=f.n_subspaces * f.k * h * w * container_bytes(spec.response_bits),
             acc_bytes=4 * f.out_channels * ho * wo)
         emulator = "hwcodesign.verify.conv_emulator.emulate_conv"
         structure_text = f"{f.method.upper()} codebook convolution"

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from ..bitwidth import CONTAINER_BITS, container_bits
 from ..errors import ConfigError, ExportError
 from ..resources import bundled
 
@@ -57,10 +58,9 @@ def template(relative: str) -> str:
 
 def int_type(bits: int, signed: bool) -> str:
     """The narrowest ``<cstdint>`` type of ``bits`` bits (ExportError above 64)."""
-    for width in (8, 16, 32, 64):
-        if bits <= width:
-            return f"{'' if signed else 'u'}int{width}_t"
-    raise ExportError(f"no standard integer type holds {bits} bits")
+    if bits > CONTAINER_BITS[-1]:
+        raise ExportError(f"no standard integer type holds {bits} bits")
+    return f"{'' if signed else 'u'}int{container_bits(bits)}_t"
 
 
 def c_init(a: np.ndarray, per_line: int | None = None, level: int = 1) -> str:

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..bitwidth import container_bytes
 from ..errors import ExportError
 from ..quantize.fixed_ert import FixedERT
 
@@ -65,11 +66,6 @@ def read_landmarks(path: str | os.PathLike, n_landmarks: int | None = None) -> n
     return np.frombuffer(data, dtype="<i4", offset=16).astype(np.int32).reshape(f, -1, 2)
 
 
-def leaf_bytes(leaf_bits: int) -> int:
-    """Bytes of the container of one leaf value (in leaves.bin and on the DDR port)."""
-    return 1 if leaf_bits <= 8 else 2 if leaf_bits <= 16 else 4
-
-
 def padded_trees(n_trees: int, trees_in_parallel: int) -> int:
     """Trees of a cascade in the kernel: rounded up to a multiple of ``trees_in_parallel`` (the
     padding trees have zero leaves, which change nothing)."""
@@ -97,7 +93,7 @@ def leaf_table(fixed: FixedERT, trees_in_parallel: int = 1) -> np.ndarray:
 
 def write_leaves(fixed: FixedERT, trees_in_parallel: int = 1) -> bytes:
     """``leaves.bin``: the leaf table a 'ddr' kernel reads through its ``leaves`` port."""
-    size = leaf_bytes(fixed.spec.leaf_bits)
+    size = container_bytes(fixed.spec.leaf_bits)  # leaf_bits <= 24: 1, 2 or 4
     table = leaf_table(fixed, trees_in_parallel)
     return (LEAVES_MAGIC + struct.pack("<II", size, len(table))
             + table.astype(f"<i{size}").tobytes())

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..bitwidth import index_byte_count
 from ..errors import ModelFormatError
 
 
@@ -119,19 +120,13 @@ class ERTModel:
         n = self.n_landmarks
         splits = leaves = pool = 0
         for c in self.cascades:
-            idx_bytes = _index_bytes(c.feature_pool_size)
+            idx_bytes = index_byte_count(c.feature_pool_size)
             splits += c.split_thresh.size * (2 * idx_bytes + 4)
             leaves += c.leaves.size * 4
-            pool += c.feature_pool_size * (_index_bytes(n) + 8)
+            pool += c.feature_pool_size * (index_byte_count(n) + 8)
         mean = 2 * n * 4
         return {"splits": splits, "leaves": leaves, "pool": pool, "mean_shape": mean,
                 "total": splits + leaves + pool + mean}
-
-
-def _index_bytes(count: int) -> int:
-    """Bytes of the narrowest unsigned integer that indexes ``count`` items."""
-    bits = max(1, (count - 1).bit_length())
-    return (bits + 7) // 8
 
 
 def random_model(seed: int = 0, *, n_landmarks: int = 5, n_cascades: int = 3, n_trees: int = 10,

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..bitwidth import byte_count
 from ..errors import ConfigError
 from ..verify.ert_project import MAC_KEYS
 from .space import SearchSpace, quant_fields, section
@@ -131,7 +132,7 @@ def ert_cost_metrics(fixed, design, target, counters=None) -> tuple[dict, object
         "latency_ms": float(est.latency_ms),
         "faces_per_second": float(est.faces_per_second),
         **{k: int(est.resources[k]) for k in ("bram18", "uram", "dsps", "luts", "ffs")},
-        "model_bytes": int(-(-bits // 8)),
+        "model_bytes": byte_count(bits),
         "macs": macs,
         "ops": macs + int(ops["comparisons"]) + int(ops["leaf_adds"])
         + int(ops.get("code_adds", 0)),

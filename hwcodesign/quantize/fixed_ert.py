@@ -80,6 +80,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..bitwidth import signed_bits, unsigned_bits
 from ..errors import ConfigError
 from ..ert.model import ERTModel
 from .scaling import fits, per_leaf_scales, quantize, sat
@@ -123,7 +124,8 @@ class FixedCascade:
     def leaf_sum_bits(self) -> int:
         """Bits of the signed integer that holds, for every coordinate, any sum of one leaf per
         tree (Q leaf_frac): the kernel's per-cascade leaf accumulator, exact by construction."""
-        return int(self.leaf_bound.max(initial=0)).bit_length() + 1
+        bound = int(self.leaf_bound.max(initial=0))
+        return signed_bits((-bound, bound))
 
     @property
     def n_trees(self) -> int:
@@ -150,7 +152,7 @@ class FixedERT:
     @property
     def recip_bits(self) -> int:
         """Bits of the (unsigned) reciprocal; the similarity step clamps to 62 minus these."""
-        return max(1, int(self.recip).bit_length())
+        return unsigned_bits(self.recip)
     cascades: list[FixedCascade] = field(default_factory=list)
 
     @property

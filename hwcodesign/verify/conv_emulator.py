@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..bitwidth import container_bytes, index_container_bytes
 from ..errors import VerifyError
 from ..quantize.fixed_conv import FixedConv, frac_for, quantize_values
 from ..quantize.scaling import sat, wrap
@@ -27,16 +28,6 @@ from ..quantize.scaling import sat, wrap
 CONV_COUNTER_KEYS = ("response_macs", "lambda_macs", "output_adds", "bytes_input",
                      "bytes_codebook", "bytes_lambda", "bytes_assign", "bytes_responses",
                      "bytes_output")
-
-
-def container_bytes(bits: int) -> int:
-    """Bytes of the standard integer type that holds ``bits`` bits (1, 2, 4 or 8)."""
-    return 1 if bits <= 8 else 2 if bits <= 16 else 4 if bits <= 32 else 8
-
-
-def index_bytes(count: int) -> int:
-    """Bytes of the narrowest standard unsigned type that indexes ``count`` items."""
-    return container_bytes(max(1, (count - 1).bit_length()))
 
 
 @dataclass
@@ -115,7 +106,7 @@ def responses(fixed: FixedConv, x: np.ndarray, counters: ConvCounters | None = N
     if counters is not None:
         counters.counts["lambda_macs"] += acc.size * fixed.alpha
         counters.counts["bytes_lambda"] += b * fixed.lam_q.size * (
-            container_bytes(spec.lam_bits) + index_bytes(fixed.dict_size))
+            container_bytes(spec.lam_bits) + index_container_bytes(fixed.dict_size))
     return sat(acc >> np.int64(fixed.lam_frac), spec.response_bits)
 
 
@@ -150,7 +141,8 @@ def emulate_conv(fixed: FixedConv, x, counters: ConvCounters | None = None) -> n
     if counters is not None:
         counters.inputs += b
         counters.counts["output_adds"] += adds
-        counters.counts["bytes_assign"] += b * fixed.assignments.size * index_bytes(fixed.k)
+        counters.counts["bytes_assign"] += (b * fixed.assignments.size
+                                             * index_container_bytes(fixed.k))
         counters.counts["bytes_responses"] += adds * container_bytes(spec.response_bits)
         counters.counts["bytes_output"] += out.size * container_bytes(spec.out_bits)
     return out.astype(np.int32)

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..bitwidth import byte_count, index_byte_count
 from ..ert.predictor import FaceBatch
 from ..quantize.fixed_ert import FixedERT
 from ..quantize.scaling import sat, wrap
@@ -24,11 +25,6 @@ COUNTER_KEYS = ("transform_macs", "feature_macs", "comparisons", "leaf_adds", "i
 #: counted as well (every cascade) when the model has leaf codebooks: DL coefficient adds into
 #: the L-vector, DL dictionary-product MACs, and codeword / atom bytes read
 CODEBOOK_KEYS = ("code_adds", "decode_macs", "bytes_codebook")
-
-
-def index_bytes(count: int) -> int:
-    """Bytes of the narrowest unsigned integer that indexes ``count`` items."""
-    return (max(1, (count - 1).bit_length()) + 7) // 8
 
 
 @dataclass
@@ -83,8 +79,8 @@ def emulate(fixed: FixedERT, images, boxes=None, counters: Counters | None = Non
     fqx, fqy = fixed.fq[:, 0], fixed.fq[:, 1]
     k = c_frac + d_frac - s
     rows = np.arange(faces)[:, None]
-    leaf_bytes = (spec.leaf_bits + 7) // 8
-    exp_bytes = (spec.leaf_exponent_bits + 7) // 8  # 0 without per-leaf shifts
+    leaf_bytes = byte_count(spec.leaf_bits)
+    exp_bytes = byte_count(spec.leaf_exponent_bits)  # 0 without per-leaf shifts
     keys = COUNTER_KEYS + (CODEBOOK_KEYS if any(c.codebook is not None for c in fixed.cascades)
                            else ())
     for ci, cas in enumerate(fixed.cascades):
@@ -127,12 +123,13 @@ def emulate(fixed: FixedERT, images, boxes=None, counters: Counters | None = Non
         feat = pixels[np.where(inside, base + py * width + px, zero)].astype(np.int16)
         count["image_reads"] += feat.size
         count["bytes_image"] += feat.size
-        count["bytes_pool"] += faces * pool * (index_bytes(n) + 2 * ((spec.delta_bits + 7) // 8))
+        count["bytes_pool"] += faces * pool * (index_byte_count(n)
+                                                + 2 * byte_count(spec.delta_bits))
         # 3. trees, all at once a level at a time
         t, n_split = cas.thresh_q.shape
         node = np.zeros((faces, t), dtype=np.intp)
         tree_base = np.arange(t) * n_split
-        split_bytes = 2 * index_bytes(pool) + (spec.threshold_bits + 7) // 8
+        split_bytes = 2 * index_byte_count(pool) + byte_count(spec.threshold_bits)
         i1, i2, th = _split_tables(cas)
         flat_feat, feat_row = feat.reshape(-1), rows * pool
         for _ in range(cas.depth):
@@ -150,8 +147,8 @@ def emulate(fixed: FixedERT, images, boxes=None, counters: Counters | None = Non
             count["decode_macs"] += faces * 2 * n * code.size
             count["leaf_adds"] += faces * 2 * n
             count["bytes_leaves"] += faces * t * code.nonzeros * (
-                index_bytes(code.size) + (spec.code_bits + 7) // 8)
-            count["bytes_codebook"] += faces * 2 * n * code.size * ((spec.atom_bits + 7) // 8)
+                index_byte_count(code.size) + byte_count(spec.code_bits))
+            count["bytes_codebook"] += faces * 2 * n * code.size * byte_count(spec.atom_bits)
         else:
             leaves = _leaf_matrix(cas)
             chosen = leaf + (np.arange(t) * (n_split + 1))
@@ -162,9 +159,9 @@ def emulate(fixed: FixedERT, images, boxes=None, counters: Counters | None = Non
                 count["bytes_leaves"] += faces * t * 2 * n * leaf_bytes
                 count["bytes_leaf_exps"] += faces * t * exp_bytes
             else:  # VQ: the leaf's code, then its codeword (and the codeword's shift)
-                count["bytes_leaves"] += faces * t * index_bytes(code.size)
+                count["bytes_leaves"] += faces * t * index_byte_count(code.size)
                 count["bytes_codebook"] += faces * t * (
-                    2 * n * ((spec.codeword_bits + 7) // 8) + exp_bytes)
+                    2 * n * byte_count(spec.codeword_bits) + exp_bytes)
         cur = flat_cur.reshape(faces, n, 2)
         if counters is not None:
             counters.add(ci, count)

@@ -43,15 +43,8 @@ from .hls_project import (
     yaml_safe,
 )
 from .identifiers import c_comment, c_identifier, c_string_literal
-from .tb_data import (
-    check_faces,
-    default_tb_faces,
-    padded_cascade,
-    padded_trees,
-    write_faces,
-    write_landmarks,
-    write_leaves,
-)
+from .tb_data import check_faces, default_tb_faces, write_faces, write_landmarks, write_leaves
+from .tree_padding import pad_trees, padded_cascade, padded_trees
 
 LEAF_STORAGES = ("bram", "uram", "ddr")
 DEFAULT_STEPS = ("csim", "csynth")
@@ -315,20 +308,12 @@ def _codebook_kernel_values(fixed: FixedERT) -> dict:
     return {}
 
 
-def _pad_trees(values: np.ndarray, n_trees: int, factor: int, fill: int = 0) -> np.ndarray:
-    """Per-tree ``values`` (T, ...) padded with ``fill`` to a multiple of ``factor`` trees."""
-    extra = padded_trees(n_trees, factor) - n_trees
-    if not extra:
-        return values
-    return np.concatenate([values, np.full((extra,) + values.shape[1:], fill, values.dtype)])
-
-
 def _codebook_cascade_data(i: int, cas, factor: int) -> str:
     """The data header's constants and arrays of a VQ or DL cascade."""
     code = cas.codebook
     padded = padded_trees(cas.n_trees, factor)
-    split_idx = _pad_trees(cas.split_idx, cas.n_trees, factor)
-    thresh_q = _pad_trees(cas.thresh_q, cas.n_trees, factor)
+    split_idx = pad_trees(cas.split_idx, factor)
+    thresh_q = pad_trees(cas.thresh_q, factor)
     pad_note = (f"  // {cas.n_trees} + {padded - cas.n_trees} trees whose leaves add nothing: a "
                 "multiple of TREES_IN_PARALLEL" if padded != cas.n_trees else "")
     lines = [f"constexpr int C{i}_TREES = {padded};{pad_note}",
@@ -350,7 +335,7 @@ def _codebook_cascade_data(i: int, cas, factor: int) -> str:
                   f"constexpr int C{i}_SUM_BITS = {cas.leaf_sum_bits};  // holds any sum of one "
                   "codeword per tree"]
         arrays.append(("codeword_idx_t", f"C{i}_LEAF_CODE[C{i}_TREES][1 << C{i}_DEPTH]",
-                       _pad_trees(code.index, cas.n_trees, factor, code.size),
+                       pad_trees(code.index, factor, code.size),
                        "per tree and leaf: the index of its codeword"))
         arrays.append(("leaf_t", f"C{i}_CODEBOOK[C{i}_CODEWORDS][2 * N_LANDMARKS]", words,
                        f"the codewords: 2N = {words.shape[1]} shape increments each"))
@@ -374,10 +359,10 @@ def _codebook_cascade_data(i: int, cas, factor: int) -> str:
                   "the coefficients of one leaf per tree"]
         arrays += [
             ("atom_idx_t", f"C{i}_CODE_ATOM[C{i}_TREES][1 << C{i}_DEPTH][C{i}_NONZEROS]",
-             _pad_trees(code.atom_idx, cas.n_trees, factor),
+             pad_trees(code.atom_idx, factor),
              "per tree, leaf and slot: the atom of a coefficient"),
             ("leaf_t", f"C{i}_CODE[C{i}_TREES][1 << C{i}_DEPTH][C{i}_NONZEROS]",
-             _pad_trees(code.codes_q, cas.n_trees, factor), "... and the coefficient"),
+             pad_trees(code.codes_q, factor), "... and the coefficient"),
             ("atom_t", f"C{i}_DICTIONARY[2 * N_LANDMARKS][C{i}_ATOMS]", code.atoms_q,
              "the dictionary: one atom per column"),
         ]

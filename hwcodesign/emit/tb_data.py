@@ -25,6 +25,8 @@ import numpy as np
 from ..bitwidth import container_bytes
 from ..errors import ExportError
 from ..quantize.fixed_ert import FixedERT
+from .tree_padding import padded_cascade
+from .tree_padding import padded_trees as padded_trees  # re-exported: the kernel's tree count
 
 FACES_MAGIC, LANDMARKS_MAGIC, LEAVES_MAGIC = b"HWCFACE1", b"HWCLMRK1", b"HWCLEAF1"
 
@@ -64,23 +66,6 @@ def read_landmarks(path: str | os.PathLike, n_landmarks: int | None = None) -> n
         raise ExportError(f"{p}: holds {n_values // 2} landmarks per face, expected "
                           f"{n_landmarks}")
     return np.frombuffer(data, dtype="<i4", offset=16).astype(np.int32).reshape(f, -1, 2)
-
-
-def padded_trees(n_trees: int, trees_in_parallel: int) -> int:
-    """Trees of a cascade in the kernel: rounded up to a multiple of ``trees_in_parallel`` (the
-    padding trees have zero leaves, which change nothing)."""
-    return -(-n_trees // trees_in_parallel) * trees_in_parallel
-
-
-def padded_cascade(cas, factor: int):
-    """(split_idx, thresh_q, leaves_q, leaf_exp or None) of a cascade padded with zero-leaf
-    trees."""
-    extra = padded_trees(cas.n_trees, factor) - cas.n_trees
-    if not extra:
-        return cas.split_idx, cas.thresh_q, cas.leaves_q, cas.leaf_exp
-    pad = lambda a: np.concatenate([a, np.zeros((extra,) + a.shape[1:], a.dtype)])  # noqa: E731
-    return (pad(cas.split_idx), pad(cas.thresh_q), pad(cas.leaves_q),
-            None if cas.leaf_exp is None else pad(cas.leaf_exp))
 
 
 def leaf_table(fixed: FixedERT, trees_in_parallel: int = 1) -> np.ndarray:

@@ -35,10 +35,10 @@ from .hls_project import (
     check_target,
     clock_period_ns,
     clock_period_text,
+    fill,
     int_type,
     merge,
     publish,
-    render,
     template,
     yaml_safe,
 )
@@ -189,263 +189,135 @@ def _check_args(fixed, name, trees_in_parallel, leaf_storage, ap_types, part, cl
                               "arithmetic shifts) need it in 0..63")
 
 
-def _data_block(head: str, lines: list[str], arrays: list[tuple]) -> str:
-    """A cascade's section of the data header: its constants, then its arrays with comments."""
-    text = head + "\n".join(lines) + "\n"
-    for ctype, decl, values, doc in arrays:
-        if doc:
-            text += f"// {doc}\n"
-        text += f"static const {ctype} {decl} = {c_init(np.asarray(values))};\n"
-    return text
+#: The folders of ``hls_kernels/ert/leaves/`` with the per-leaf shift templates of plain leaves
+#: (rom and ddr) and of VQ codewords.
+_PLAIN_SHIFTS, _VQ_SHIFTS = "ert/leaves/plain_shifts", "ert/leaves/vq_shifts"
 
 
-def _pool_and_split_arrays(i: int, cas, split_idx, thresh_q) -> list[tuple]:
-    """(C type, declaration, values, comment) of cascade i's feature pool and (padded) splits."""
-    splits = f"(1 << C{i}_DEPTH) - 1"
-    return [
-        ("landmark_idx_t", f"C{i}_ANCHOR[C{i}_POOL]", cas.anchor_idx,
-         "the landmark each pool pixel hangs from"),
-        ("delta_t", f"C{i}_DELTA_X[C{i}_POOL]", cas.deltas_q[:, 0], "offsets, Q DELTA_FRAC"),
-        ("delta_t", f"C{i}_DELTA_Y[C{i}_POOL]", cas.deltas_q[:, 1], None),
-        ("pool_idx_t", f"C{i}_SPLIT_A[C{i}_TREES][{splits}]", split_idx[:, :, 0],
-         "per tree and split: the pool pixels compared, pixel[A] - pixel[B] > THRESH"),
-        ("pool_idx_t", f"C{i}_SPLIT_B[C{i}_TREES][{splits}]", split_idx[:, :, 1], None),
-        ("thresh_t", f"C{i}_THRESH[C{i}_TREES][{splits}]", thresh_q, None),
-    ]
+def leaf_kind(fixed: FixedERT, leaf_storage: str) -> str:
+    """How the kernel reads the leaves, the folder of ``hls_kernels/ert/leaves/`` whose
+    templates it is built from: ``"rom"`` (plain leaves in on-chip ROMs), ``"ddr"`` (plain
+    leaves behind the ``leaves`` port), ``"vq"`` or ``"dl"`` (leaf codebooks, on chip)."""
+    return codebook_method(fixed) or ("ddr" if leaf_storage == "ddr" else "rom")
 
 
-def _cascade_data(i: int, cas, spec, ddr: bool, offset: int, factor: int) -> str:
-    if cas.codebook is not None:
-        return _codebook_cascade_data(i, cas, factor)
-    n2 = cas.leaves_q.shape[2]
-    split_idx, thresh_q, leaves_q, leaf_exp = padded_cascade(cas, factor)
-    padded = len(split_idx)
-    head = (f"\n// ---- cascade {i}: {cas.n_trees} trees of depth {cas.depth}, "
-            f"{cas.feature_pool_size} feature-pool pixels; leaves Q{cas.leaf_frac}, "
-            f"<< {cas.leaf_shift} to Q SHAPE_FRAC\n")
-    pad_note = (f"  // {cas.n_trees} + {padded - cas.n_trees} zero-leaf trees: a multiple of "
-                "TREES_IN_PARALLEL" if padded != cas.n_trees else "")
-    lines = [
-        f"constexpr int C{i}_TREES = {padded};{pad_note}",
-        f"constexpr int C{i}_DEPTH = {cas.depth};",
-        f"constexpr int C{i}_POOL = {cas.feature_pool_size};",
-        f"constexpr int C{i}_LEAF_FRAC = {cas.leaf_frac};",
-        f"constexpr int C{i}_LEAF_SHIFT = {cas.leaf_shift};  // SHAPE_FRAC - C{i}_LEAF_FRAC",
-        f"constexpr int C{i}_SUM_BITS = {cas.leaf_sum_bits};  // holds any sum of one leaf per "
-        "tree",
-    ]
-    if ddr:
-        lines.append(f"constexpr int64_t C{i}_LEAF_OFFSET = {offset};  // first leaf_t of this "
-                     "cascade on the leaves port")
-    arrays = _pool_and_split_arrays(i, cas, split_idx, thresh_q)
-    if not ddr:
-        arrays.append(("leaf_t", f"C{i}_LEAF[C{i}_TREES][1 << C{i}_DEPTH][2 * N_LANDMARKS]",
-                       leaves_q, f"per tree and leaf: the 2N = {n2} shape increments"))
-    if leaf_exp is not None:
-        arrays.append(("leaf_exp_t", f"C{i}_LEAF_EXP[C{i}_TREES][1 << C{i}_DEPTH]", leaf_exp,
-                       "per tree and leaf: its left shift to Q leaf_frac (per-leaf scales; on "
-                       "chip also when the leaves are in DDR)"))
-    return _data_block(head, lines, arrays)
+def _shift_templates(cas) -> str | None:
+    """The folder of a cascade's per-leaf shift templates, None when its leaves have none."""
+    if cas.codebook is None:
+        return _PLAIN_SHIFTS if cas.leaf_exp is not None else None
+    if cas.codebook.method == "vq" and cas.codebook.codeword_exp is not None:
+        return _VQ_SHIFTS
+    return None
 
 
-def _cascade_call(i: int, cas, storage: str, factor: int) -> str:
-    if cas.codebook is not None:
-        return _codebook_cascade_call(i, cas, storage, factor)
-    lines = [f"    // cascade {i}: {cas.n_trees} trees of depth {cas.depth}, "
-             f"{cas.feature_pool_size} pool pixels"]
-    if storage != "ddr":
-        lines.append(f"#pragma HLS BIND_STORAGE variable=C{i}_LEAF type=rom_2p impl={storage}")
-    exps = cas.leaf_exp is not None
-    if factor > 1:
-        arrays = [f"C{i}_SPLIT_A", f"C{i}_SPLIT_B", f"C{i}_THRESH"] + ([f"C{i}_LEAF_EXP"] if exps
-                                                                       else [])
-        if storage != "ddr":
-            arrays.append(f"C{i}_LEAF")
-        lines += [f"#pragma HLS ARRAY_PARTITION variable={a} type=cyclic factor={factor} dim=1"
-                  for a in arrays]
-    targs = f"C{i}_TREES, C{i}_DEPTH, C{i}_POOL, C{i}_LEAF_SHIFT, C{i}_SUM_BITS"
-    leaf = "leaves"
-    if storage == "ddr":
-        targs += f", C{i}_LEAF_OFFSET"
+def _cascade_values(i: int, cas, split_idx, thresh_q, factor: int) -> dict:
+    """The placeholders every cascade template shares: cascade i's sizes and its feature pool
+    and (padded) splits as C initializers, with ``pool_and_splits`` filled from them."""
+    values = {"i": i, "trees": cas.n_trees, "depth": cas.depth, "pool": cas.feature_pool_size,
+              "kernel_trees": len(split_idx), "extra_trees": len(split_idx) - cas.n_trees,
+              "trees_in_parallel": factor,
+              "anchor": c_init(np.asarray(cas.anchor_idx)),
+              "delta_x": c_init(np.asarray(cas.deltas_q[:, 0])),
+              "delta_y": c_init(np.asarray(cas.deltas_q[:, 1])),
+              "split_a": c_init(np.asarray(split_idx[:, :, 0])),
+              "split_b": c_init(np.asarray(split_idx[:, :, 1])),
+              "thresh": c_init(np.asarray(thresh_q))}
+    values["pool_and_splits"] = fill("ert/pool_and_splits.inc.tmpl", values)
+    return values
+
+
+def _cascade_data(i: int, cas, kind: str, offset: int, factor: int) -> str:
+    """Cascade i's section of the data header (``ert/leaves/<kind>/cascade_data.tmpl``)."""
+    code, shifts = cas.codebook, _shift_templates(cas)
+    if code is None:
+        split_idx, thresh_q, leaves_q, leaf_exp = padded_cascade(cas, factor)
+        values = _cascade_values(i, cas, split_idx, thresh_q, factor)
+        values.update(leaf_frac=cas.leaf_frac, leaf_shift=cas.leaf_shift,
+                      sum_bits=cas.leaf_sum_bits, leaf_offset=offset,
+                      n_values=cas.leaves_q.shape[2],
+                      leaves=c_init(np.asarray(leaves_q)) if kind == "rom" else "",
+                      leaf_exp=c_init(np.asarray(leaf_exp)) if shifts else "")
+        note = "ert/leaves/padding_note_plain.inc.tmpl"
     else:
-        leaf = f"C{i}_LEAF"
-    lines.append(f"    cascade<{targs}>(\n        C{i}_ANCHOR, C{i}_DELTA_X, C{i}_DELTA_Y, "
-                 f"C{i}_SPLIT_A, C{i}_SPLIT_B, C{i}_THRESH, {leaf}, "
-                 f"{f'C{i}_LEAF_EXP, ' if exps else ''}image, box, cur);")
-    return "\n".join(lines) + "\n"
+        values = _cascade_values(i, cas, pad_trees(cas.split_idx, factor),
+                                 pad_trees(cas.thresh_q, factor), factor)
+        values.update(_codebook_data_values(cas, values["extra_trees"] > 0, factor))
+        note = "ert/leaves/padding_note_codebook.inc.tmpl"
+    values["padding_note"] = fill(note, values) if values["extra_trees"] else ""
+    values["shifts_data"] = fill(f"{shifts}/data.inc.tmpl", values) if shifts else ""
+    return fill(f"ert/leaves/{kind}/cascade_data.tmpl", values)
 
 
-def _codebook_kernel_values(fixed: FixedERT) -> dict:
-    """The cascade template's leaf parameters and leaf reads for VQ or DL leaves (none for
-    plain leaves): a VQ leaf reads its codeword through its code, with the codeword's shift
-    under per-leaf scales; a DL cascade takes its codes and dictionary (step 3b is
-    ``dl_sum.inc.tmpl``)."""
-    method = codebook_method(fixed)
-    pad = "\n                    "
-    if method == "vq":
-        word = "codebook[leaf_code[t][leaf_of[t]]]"
-        read = ("static_cast<leaf_sum_t<SUM_BITS>>(\n                    " + word + "[j])"
-                if _has_exps(fixed) else "static_cast<leaf_sum_t<SUM_BITS>>(" + word + "[j])")
-        return {
-            "leaf_tparam": ", int CODEWORDS",
-            "leaf_param": ("const codeword_idx_t leaf_code[TREES][1 << DEPTH]," + pad
-                           + "const leaf_t codebook[CODEWORDS][2 * N_LANDMARKS]"),
-            "exp_param": ("," + pad + "const leaf_exp_t codeword_exp[CODEWORDS]"
-                          if _has_exps(fixed) else ""),
-            "leaf_row": word + "[0]",
-            "leaf_term": (("shift_leaf(" + read + ",\n                                "
-                           "static_cast<int>(codeword_exp[leaf_code[t][leaf_of[t]]]))")
-                          if _has_exps(fixed) else read),
-        }
-    if method == "dl":
-        return {
-            "leaf_tparam": ",\n          int ATOMS, int NONZEROS, int DECODE_SHIFT",
-            "leaf_param": ("const atom_idx_t code_atom[TREES][1 << DEPTH][NONZEROS]," + pad
-                           + "const leaf_t code[TREES][1 << DEPTH][NONZEROS]," + pad
-                           + "const atom_t dictionary[2 * N_LANDMARKS][ATOMS]"),
-            "exp_param": "",
-        }
-    return {}
-
-
-def _codebook_cascade_data(i: int, cas, factor: int) -> str:
-    """The data header's constants and arrays of a VQ or DL cascade."""
+def _codebook_data_values(cas, padded: bool, factor: int) -> dict:
+    """The placeholders of a VQ or DL cascade's data: its codebook's sizes and fractions and
+    its codes, codewords or dictionary as C initializers."""
     code = cas.codebook
-    padded = padded_trees(cas.n_trees, factor)
-    split_idx = pad_trees(cas.split_idx, factor)
-    thresh_q = pad_trees(cas.thresh_q, factor)
-    pad_note = (f"  // {cas.n_trees} + {padded - cas.n_trees} trees whose leaves add nothing: a "
-                "multiple of TREES_IN_PARALLEL" if padded != cas.n_trees else "")
-    lines = [f"constexpr int C{i}_TREES = {padded};{pad_note}",
-             f"constexpr int C{i}_DEPTH = {cas.depth};",
-             f"constexpr int C{i}_POOL = {cas.feature_pool_size};"]
-    arrays = _pool_and_split_arrays(i, cas, split_idx, thresh_q)
     if code.method == "vq":
         words, exps = code.codebook_q, code.codeword_exp
-        if padded != cas.n_trees:   # the padding trees' leaves point at a zero codeword
+        if padded:   # the padding trees' leaves point at a zero codeword
             words = np.concatenate([words, np.zeros((1, words.shape[1]), words.dtype)])
             exps = None if exps is None else np.concatenate([exps, np.zeros(1, exps.dtype)])
-        head = (f"\n// ---- cascade {i}: {cas.n_trees} trees of depth {cas.depth}, "
-                f"{cas.feature_pool_size} feature-pool pixels; VQ leaves: {code.size} codewords "
-                f"Q{cas.leaf_frac}, << {cas.leaf_shift} to Q SHAPE_FRAC\n")
-        lines += [f"constexpr int C{i}_CODEWORDS = {len(words)};",
-                  f"constexpr int C{i}_LEAF_FRAC = {cas.leaf_frac};  // of the codewords",
-                  f"constexpr int C{i}_LEAF_SHIFT = {cas.leaf_shift};  // SHAPE_FRAC - "
-                  f"C{i}_LEAF_FRAC",
-                  f"constexpr int C{i}_SUM_BITS = {cas.leaf_sum_bits};  // holds any sum of one "
-                  "codeword per tree"]
-        arrays.append(("codeword_idx_t", f"C{i}_LEAF_CODE[C{i}_TREES][1 << C{i}_DEPTH]",
-                       pad_trees(code.index, factor, code.size),
-                       "per tree and leaf: the index of its codeword"))
-        arrays.append(("leaf_t", f"C{i}_CODEBOOK[C{i}_CODEWORDS][2 * N_LANDMARKS]", words,
-                       f"the codewords: 2N = {words.shape[1]} shape increments each"))
-        if exps is not None:
-            arrays.append(("leaf_exp_t", f"C{i}_CODEWORD_EXP[C{i}_CODEWORDS]", exps,
-                           "per codeword: its left shift to Q C<c>_LEAF_FRAC (per-leaf scales)"
-                           .replace("<c>", str(i))))
-    else:
-        head = (f"\n// ---- cascade {i}: {cas.n_trees} trees of depth {cas.depth}, "
-                f"{cas.feature_pool_size} feature-pool pixels; DL leaves: {code.nonzeros} "
-                f"coefficients Q{code.code_frac} over {code.size} atoms Q{code.atom_frac}\n")
-        lines += [f"constexpr int C{i}_ATOMS = {code.size};",
-                  f"constexpr int C{i}_NONZEROS = {code.nonzeros};  // coefficients per leaf",
-                  f"constexpr int C{i}_CODE_FRAC = {code.code_frac};",
-                  f"constexpr int C{i}_ATOM_FRAC = {code.atom_frac};",
-                  f"constexpr int C{i}_DECODE_SHIFT = {code.decode_shift};  // C{i}_ATOM_FRAC + "
-                  f"C{i}_CODE_FRAC - SHAPE_FRAC",
-                  f"constexpr int C{i}_LEAF_SHIFT = 0;  // DL: the increment reaches Q "
-                  f"SHAPE_FRAC by C{i}_DECODE_SHIFT",
-                  f"constexpr int C{i}_SUM_BITS = {code.code_sum_bits};  // holds any sum of "
-                  "the coefficients of one leaf per tree"]
-        arrays += [
-            ("atom_idx_t", f"C{i}_CODE_ATOM[C{i}_TREES][1 << C{i}_DEPTH][C{i}_NONZEROS]",
-             pad_trees(code.atom_idx, factor),
-             "per tree, leaf and slot: the atom of a coefficient"),
-            ("leaf_t", f"C{i}_CODE[C{i}_TREES][1 << C{i}_DEPTH][C{i}_NONZEROS]",
-             pad_trees(code.codes_q, factor), "... and the coefficient"),
-            ("atom_t", f"C{i}_DICTIONARY[2 * N_LANDMARKS][C{i}_ATOMS]", code.atoms_q,
-             "the dictionary: one atom per column"),
-        ]
-    return _data_block(head, lines, arrays)
+        return {"codebook_size": code.size, "codewords": len(words),
+                "leaf_frac": cas.leaf_frac, "leaf_shift": cas.leaf_shift,
+                "sum_bits": cas.leaf_sum_bits, "n_values": words.shape[1],
+                "leaf_code": c_init(np.asarray(pad_trees(code.index, factor, code.size))),
+                "codebook": c_init(np.asarray(words)),
+                "codeword_exp": "" if exps is None else c_init(np.asarray(exps))}
+    return {"atoms": code.size, "nonzeros": code.nonzeros, "code_frac": code.code_frac,
+            "atom_frac": code.atom_frac, "decode_shift": code.decode_shift,
+            "sum_bits": code.code_sum_bits,
+            "code_atom": c_init(np.asarray(pad_trees(code.atom_idx, factor))),
+            "code": c_init(np.asarray(pad_trees(code.codes_q, factor))),
+            "dictionary": c_init(np.asarray(code.atoms_q))}
 
 
-def _codebook_cascade_call(i: int, cas, storage: str, factor: int) -> str:
-    """The top function's call of a VQ or DL cascade, with the pragmas of its memories."""
+def _cascade_call(i: int, cas, kind: str, storage: str, factor: int) -> str:
+    """The top function's call of cascade i with the pragmas of its memories
+    (``ert/leaves/<kind>/cascade_call.tmpl``)."""
+    shifts = _shift_templates(cas)
+    values = {"i": i, "trees": cas.n_trees, "depth": cas.depth, "pool": cas.feature_pool_size,
+              "storage": storage, "trees_in_parallel": factor}
     code = cas.codebook
-    if code.method == "vq":
-        what = f"VQ leaves, {code.size} codewords" + (
-            "\n    // (in one dual-port ROM: the tree lanes share its two ports)" if factor > 2
-            else "")
-        roms = [f"C{i}_LEAF_CODE", f"C{i}_CODEBOOK"]
-        per_tree = [f"C{i}_LEAF_CODE"]
-        targs = f", C{i}_CODEWORDS"
-        args = f"C{i}_LEAF_CODE, C{i}_CODEBOOK, " + (f"C{i}_CODEWORD_EXP, "
-                                                       if code.codeword_exp is not None else "")
-    else:
-        what = f"DL leaves, {code.nonzeros} of {code.size} atoms"
-        roms = [f"C{i}_CODE_ATOM", f"C{i}_CODE", f"C{i}_DICTIONARY"]
-        per_tree = [f"C{i}_CODE_ATOM", f"C{i}_CODE"]
-        targs = f", C{i}_ATOMS, C{i}_NONZEROS, C{i}_DECODE_SHIFT"
-        args = f"C{i}_CODE_ATOM, C{i}_CODE, C{i}_DICTIONARY, "
-    lines = [f"    // cascade {i}: {cas.n_trees} trees of depth {cas.depth}, "
-             f"{cas.feature_pool_size} pool pixels, {what}"]
-    lines += [f"#pragma HLS BIND_STORAGE variable={a} type=rom_2p impl={storage}" for a in roms]
-    if factor > 1:
-        lines += [f"#pragma HLS ARRAY_PARTITION variable={a} type=cyclic factor={factor} dim=1"
-                  for a in [f"C{i}_SPLIT_A", f"C{i}_SPLIT_B", f"C{i}_THRESH"] + per_tree]
-    lines.append(f"    cascade<C{i}_TREES, C{i}_DEPTH, C{i}_POOL, C{i}_LEAF_SHIFT, C{i}_SUM_BITS,"
-                 f"\n            {targs.lstrip(', ')}>(\n        C{i}_ANCHOR, C{i}_DELTA_X, "
-                 f"C{i}_DELTA_Y, C{i}_SPLIT_A, C{i}_SPLIT_B, C{i}_THRESH,\n        {args}image, "
-                 "box, cur);")
-    return "\n".join(lines) + "\n"
+    if code is not None and code.method == "vq":
+        values["codebook_size"] = code.size
+    elif code is not None:
+        values.update(atoms=code.size, nonzeros=code.nonzeros)
+    values["shifts_arg"] = fill(f"{shifts}/arg.inc.tmpl", values) if shifts else ""
+    # the shifts of plain leaves are per tree, partitioned like the leaves; a VQ codeword's
+    # are per codeword
+    values["shifts_partition"] = (fill(f"{shifts}/partition.inc.tmpl", values)
+                                  if shifts == _PLAIN_SHIFTS else "")
+    values["partitions"] = (fill(f"ert/leaves/{kind}/partitions.inc.tmpl", values)
+                            if factor > 1 else "")
+    values["shared_rom_note"] = (fill("ert/leaves/vq/shared_rom_note.inc.tmpl")
+                                 if kind == "vq" and factor > 2 else "")
+    return fill(f"ert/leaves/{kind}/cascade_call.tmpl", values)
+
+
+def _leaf_access(fixed: FixedERT, kind: str) -> dict:
+    """The cascade template's leaf parameters and step 3b (``ert/leaf_sum.inc.tmpl``, or
+    ``ert/leaves/dl/leaf_sum.inc.tmpl`` for DL leaves) with its leaf reads, from the
+    fragments of ``ert/leaves/<kind>/``."""
+    folder = f"ert/leaves/{kind}"
+    values = {"leaf_tparam": fill(f"{folder}/template_params.inc.tmpl"),
+              "leaf_param": fill(f"{folder}/params.inc.tmpl"), "exp_param": ""}
+    if kind == "dl":
+        values["leaf_step"] = fill(f"{folder}/leaf_sum.inc.tmpl")
+        return values
+    shifted = _has_exps(fixed)
+    if shifted:
+        values["exp_param"] = fill(f"{_VQ_SHIFTS if kind == 'vq' else _PLAIN_SHIFTS}"
+                                   "/params.inc.tmpl")
+    values["leaf_row"] = fill(f"{folder}/row.inc.tmpl")
+    values["leaf_term"] = fill(f"{folder}/{'term_shifted' if shifted else 'term'}.inc.tmpl")
+    values["leaf_step"] = fill("ert/leaf_sum.inc.tmpl", values)
+    return values
 
 
 def _model_text(name: str, fixed: FixedERT) -> str:
     return (f"{c_string_literal(name)}, {fixed.n_landmarks} landmarks, "
             f"{fixed.n_cascades} cascades")
 
-
-#: kernel.h's include of Xilinx's ap_int.h (ap_types=True)
-_AP_INCLUDE = """#include <cstdint>
-
-// Xilinx's arbitrary-precision integers.  g++ reports flow warnings (an uninitialized read in
-// ap_private's default constructor) inside the header's own code once it is inlined here; they
-// are silenced for that header only.
-#if defined(__GNUC__) && !defined(__clang__) && !defined(__SYNTHESIS__)
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wuninitialized"
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
-#endif
-#include "ap_int.h"
-#if defined(__GNUC__) && !defined(__clang__) && !defined(__SYNTHESIS__)
-#pragma GCC diagnostic pop
-#endif"""
-
-#: the testbench's loading of tb_data/leaves.bin (leaf_storage 'ddr')
-_TB_LOAD_LEAVES = """\
-    // the leaf table behind the leaves port, as the host would copy it to device memory
-    std::vector<leaf_t> leaves;
-    {
-        Reader file(dir + "/leaves.bin");
-        if (!file.ok || !file.magic("HWCLEAF1")) return fail("cannot read " + dir + "/leaves.bin");
-        const int size = static_cast<int>(file.u32());
-        const uint32_t count = file.u32();
-        if (static_cast<int64_t>(count) != LEAF_WORDS || (size != 1 && size != 2 && size != 4))
-            return fail("leaves.bin does not belong to this kernel");
-        std::vector<unsigned char> raw(static_cast<size_t>(count) * size);
-        if (!raw.empty()) file.bytes(raw.data(), raw.size());
-        if (!file.ok) return fail("leaves.bin is truncated");
-        leaves.resize(count);
-        const int64_t half = INT64_C(1) << (8 * size - 1);
-        for (uint32_t k = 0; k < count; ++k) {
-            uint32_t u = 0;
-            for (int i = 0; i < size; ++i)
-                u |= static_cast<uint32_t>(raw[static_cast<size_t>(k) * size + i]) << (8 * i);
-            const int64_t v = static_cast<int64_t>(u);
-            leaves[k] = static_cast<leaf_t>(v >= half ? v - 2 * half : v);
-        }
-    }
-"""
 
 _STORAGE_NOTES = {
     "bram": "leaves in on-chip ROMs: `static const` arrays, `BIND_STORAGE type=rom_2p impl=bram`",
@@ -480,7 +352,11 @@ class _Export:
 
     @property
     def ns(self) -> str:
-        return f"{self.ident}_model"
+        return _namespace(self.ident)
+
+    @property
+    def leaf_kind(self) -> str:
+        return leaf_kind(self.fixed, self.storage)
 
     @property
     def offsets(self) -> list[int]:
@@ -505,151 +381,98 @@ class _Export:
         return {"name": self.ident, "ns": self.ns, "guard": self.ident.upper(),
                 "name_literal": c_string_literal(self.name), "trees_in_parallel": self.factor,
                 "acc_overflow": self.spec.acc_overflow,
-                "leaves_param": f",\n    const {self.ns}::leaf_t *leaves" if self.ddr else ""}
+                "leaves_param": (fill("ert/leaves_port/param.inc.tmpl", {"ns": self.ns})
+                                 if self.ddr else "")}
 
 
-def _constants(e: _Export) -> str:
+def _namespace(identifier: str) -> str:
+    """The C++ namespace of a kernel's types and constants."""
+    return f"{identifier}_model"
+
+
+def _spec_values(e: _Export) -> dict:
+    """The kernel header's sizes and spec constants."""
     spec, fixed = e.spec, e.fixed
-    lines = [
-        f"constexpr int N_LANDMARKS = {fixed.n_landmarks};",
-        f"constexpr int N_CASCADES = {fixed.n_cascades};",
-        f"constexpr int SHAPE_BITS = {spec.shape_bits};   // shape accumulator width",
-        f"constexpr int SHAPE_FRAC = {spec.shape_frac};   // S: landmarks in box units",
-        f"constexpr int MEAN_FRAC = {spec.mean_frac};    // M: centred mean shape",
-        f"constexpr int COEF_BITS = {spec.coef_bits};    // similarity coefficients p, q",
-        f"constexpr int COEF_FRAC = {spec.coef_frac};    // C",
-        f"constexpr int RECIP_FRAC = {spec.recip_frac};   // R: reciprocal of sum |FQ|^2",
-        f"constexpr int DELTA_BITS = {spec.delta_bits};   // feature-pool offsets",
-        f"constexpr int DELTA_FRAC = {spec.delta_frac};   // D",
-        f"constexpr int LEAF_BITS = {spec.leaf_bits};",
-        f"constexpr int THRESHOLD_BITS = {spec.threshold_bits};",
-        f"constexpr int OUT_FRAC = {spec.out_frac};      // O: output landmarks, image pixels",
-        f"constexpr bool ACC_SATURATE = {'true' if spec.acc_overflow == 'saturate' else 'false'};"
-        f"  // acc_overflow: {spec.acc_overflow}",
-        f"constexpr int64_t RECIP = INT64_C({fixed.recip});  "
-        "// round(2^(R + 2M) / sum |FQ|^2), 0 for one landmark",
-        f"constexpr int RECIP_BITS = {fixed.recip_bits};",
-        "constexpr int SIM_ROOM_BITS = 62 - RECIP_BITS;  // clamp of the similarity dot products",
-        "constexpr int SIM_SHIFT = SHAPE_FRAC + RECIP_FRAC - COEF_FRAC;",
-        "constexpr int FEATURE_SHIFT = COEF_FRAC + DELTA_FRAC - SHAPE_FRAC;",
-        "constexpr int OUT_SHIFT = SHAPE_FRAC - OUT_FRAC;",
-        "constexpr int64_t HALF = INT64_C(1) << (SHAPE_FRAC - 1);  // rounds to the nearest pixel",
-        f"constexpr int TREES_IN_PARALLEL = {e.factor};",
-    ]
-    if e.ddr:
-        lines.append(f"constexpr int64_t LEAF_WORDS = {e.offsets[-1]};  // leaf_t values on the "
-                     "leaves port (tb_data/leaves.bin)")
-    lines.append('static_assert(SIM_SHIFT >= 0 && FEATURE_SHIFT >= 0 && OUT_SHIFT >= 0, '
-                 '"shifts");')
-    return "\n".join(lines)
+    return {"n_landmarks": fixed.n_landmarks, "n_cascades": fixed.n_cascades,
+            "shape_bits": spec.shape_bits, "shape_frac": spec.shape_frac,
+            "mean_frac": spec.mean_frac, "coef_bits": spec.coef_bits,
+            "coef_frac": spec.coef_frac, "recip_frac": spec.recip_frac,
+            "delta_bits": spec.delta_bits, "delta_frac": spec.delta_frac,
+            "leaf_bits": spec.leaf_bits, "threshold_bits": spec.threshold_bits,
+            "out_frac": spec.out_frac,
+            "acc_saturate": "true" if spec.acc_overflow == "saturate" else "false",
+            "recip": fixed.recip, "recip_bits": fixed.recip_bits}
 
 
 def _header(e: _Export) -> str:
-    return render(template("ert/kernel.h.tmpl"), {
-        **e.common(), "banner": e.banner("//", f"{e.ident}.h: top-level signature"),
-        "includes": _AP_INCLUDE if e.ap_types else "#include <cstdint>",
+    includes = "ap_int" if e.ap_types else "cstdint"
+    return fill("ert/kernel.h.tmpl", {
+        **e.common(), **_spec_values(e),
+        "banner": e.banner("//", f"{e.ident}.h: top-level signature"),
+        "includes": fill(f"ert/includes_{includes}.inc.tmpl"),
         "type_note": e.type_note,
         "typedefs": _typedefs(e.types, e.ap_types, codebook_method(e.fixed)),
-        "constants": _constants(e),
-        "leaves_doc": ("\n// leaves: m_axi (bundle gmem1), the LEAF_WORDS leaf values of "
-                       "tb_data/leaves.bin, which the\n// host copies to device memory."
-                       if e.ddr else ""),
-    }, "kernel.h.tmpl")
+        "leaf_words_constant": (fill("ert/leaves_port/leaf_words.inc.tmpl",
+                                     {"leaf_words": e.offsets[-1]}) if e.ddr else ""),
+        "leaves_doc": fill("ert/leaves_port/doc.inc.tmpl") if e.ddr else "",
+    })
 
 
 def _data(e: _Export) -> str:
     offsets = e.offsets
-    cascades = "".join(_cascade_data(i, c, e.spec, e.ddr, offsets[i], e.factor)
+    cascades = "".join(_cascade_data(i, c, e.leaf_kind, offsets[i], e.factor)
                        for i, c in enumerate(e.fixed.cascades))
-    return render(template("ert/data.h.tmpl"), {
+    return fill("ert/data.h.tmpl", {
         **e.common(), "banner": e.banner("//", f"{e.ident}_data.h: model constants"),
-        "leaf_note": ("leaves (the leaves are in tb_data/leaves.bin: leaf_storage 'ddr')"
-                      if e.ddr else "leaves"),
+        "leaves_note": fill("ert/leaves_port/data_note.inc.tmpl") if e.ddr else "",
         "mean": c_init(e.fixed.mean_q.reshape(-1)),
         "fq_x": c_init(e.fixed.fq[:, 0]), "fq_y": c_init(e.fixed.fq[:, 1]),
         "cascades": cascades,
-    }, "data.h.tmpl")
-
-
-_LEAF_SUM_STD = (
-    "template <int BITS>\n"
-    "using leaf_sum_t = typename std::conditional<(BITS <= 32), int32_t, int64_t>::type;\n\n"
-    "// v << s, for a per-leaf shift that the exporter proved to stay within T: shifted\n"
-    "// unsigned, so that no signed shift is undefined (the conversion back is modulo 2^N, as\n"
-    "// GCC, Clang and Vitis HLS define it).\n"
-    "template <typename T>\n"
-    "static inline T shift_leaf(T v, int s) {\n"
-    "    return static_cast<T>(static_cast<typename std::make_unsigned<T>::type>(v) << s);\n"
-    "}")
-_LEAF_SUM_AP = ("template <int BITS>\nusing leaf_sum_t = ap_int<BITS>;\n\n"
-                "// v << s, for a per-leaf shift that the exporter proved to stay within v's\n"
-                "// type.\n"
-                "template <int BITS>\n"
-                "static inline ap_int<BITS> shift_leaf(ap_int<BITS> v, int s) { return v << s; }")
+    })
 
 
 def _kernel(e: _Export) -> str:
-    image_depth = max(1, max(im.size for im, _ in e.faces))
-    interface = [f"#pragma HLS INTERFACE m_axi port=image offset=slave bundle=gmem0 "
-                 f"depth={image_depth}"]
-    if e.ddr:
-        interface.append(f"#pragma HLS INTERFACE m_axi port=leaves offset=slave bundle=gmem1 "
-                         f"depth={e.offsets[-1]}")
-    interface += [f"#pragma HLS INTERFACE s_axilite port={p}"
-                  for p in ("width", "height", "left", "top", "right", "bottom", "landmarks",
-                            "return")]
-    if e.ddr:
-        leaf = {"leaf_tparam": ", int64_t LEAF_OFFSET", "leaf_param": "const leaf_t *leaves",
-                "leaf_read": ("leaves[LEAF_OFFSET + (static_cast<int64_t>(leaf_of[t]) * TREES "
-                              "+ t) *\n                                       "
-                              "(2 * N_LANDMARKS) + j]"),
-                "leaf_row": ("leaves[LEAF_OFFSET + (static_cast<int64_t>(leaf_of[t]) * TREES + "
-                             "t) * (2 * N_LANDMARKS)]")}
-    else:
-        leaf = {"leaf_tparam": "",
-                "leaf_param": "const leaf_t leaves[TREES][1 << DEPTH][2 * N_LANDMARKS]",
-                "leaf_read": "leaves[t][leaf_of[t]][j]", "leaf_row": "leaves[t][leaf_of[t]][0]"}
-    values = {
-        **leaf,
-        "exp_param": (",\n                    const leaf_exp_t leaf_exp[TREES][1 << DEPTH]"
-                      if _has_exps(e.fixed) else ""),
-        "leaf_term": (("shift_leaf(static_cast<leaf_sum_t<SUM_BITS>>(" + leaf["leaf_read"]
-                       + "),\n                                "
-                       "static_cast<int>(leaf_exp[t][leaf_of[t]]))")
-                      if _has_exps(e.fixed)
-                      else "static_cast<leaf_sum_t<SUM_BITS>>(" + leaf["leaf_read"] + ")"),
-        **_codebook_kernel_values(e.fixed),
-    }
-    step = "dl_sum.inc.tmpl" if codebook_method(e.fixed) == "dl" else "leaf_sum.inc.tmpl"
-    values["leaf_step"] = render(template(f"ert/{step}"), values, step).removesuffix("\n")
-    return render(template("ert/kernel.cpp.tmpl"), {
-        **e.common(), **values, "banner": e.banner("//", f"{e.ident}.cpp: the kernel"),
-        "leaf_sum_type": (_LEAF_SUM_AP if e.ap_types else _LEAF_SUM_STD),
-        "leaf_of_partition": (f"\n#pragma HLS ARRAY_PARTITION variable=leaf_of type=cyclic "
-                              f"factor={e.factor} dim=1" if e.factor > 1 else ""),
-        "interface_pragmas": "\n".join(interface),
-        "cascade_calls": "".join(_cascade_call(i, c, e.storage, e.factor)
+    includes = "ap_int" if e.ap_types else "cstdint"
+    return fill("ert/kernel.cpp.tmpl", {
+        **e.common(), **_leaf_access(e.fixed, e.leaf_kind),
+        "banner": e.banner("//", f"{e.ident}.cpp: the kernel"),
+        "leaf_sum_type": fill(f"ert/leaf_sum_t_{includes}.inc.tmpl"),
+        "leaf_of_partition": (fill("ert/leaf_of_partition.inc.tmpl", e.common())
+                              if e.factor > 1 else ""),
+        "image_depth": max(1, max(im.size for im, _ in e.faces)),
+        "leaves_pragma": (fill("ert/leaves_port/pragma.inc.tmpl",
+                               {"leaf_words": e.offsets[-1]}) if e.ddr else ""),
+        "cascade_calls": "".join(_cascade_call(i, c, e.leaf_kind, e.storage, e.factor)
                                  for i, c in enumerate(e.fixed.cascades)),
-    }, "kernel.cpp.tmpl")
+    })
 
 
 def _testbench(e: _Export) -> str:
-    return render(template("ert/tb.cpp.tmpl"), {
+    return fill("ert/tb.cpp.tmpl", {
         **e.common(), "banner": e.banner("//", f"{e.ident}_tb.cpp: testbench"),
-        "leaves_layout": ("\n//   leaves.bin   \"HWCLEAF1\", u32 bytes per value (1, 2, 4), "
-                          "u32 count, count signed values" if e.ddr else ""),
-        "leaves_load": _TB_LOAD_LEAVES if e.ddr else "",
-        "leaves_arg": ", leaves.data()" if e.ddr else "",
-    }, "tb.cpp.tmpl")
+        "leaves_layout": fill("ert/leaves_port/tb_layout.inc.tmpl") if e.ddr else "",
+        "leaves_load": fill("ert/leaves_port/tb_load.tmpl") if e.ddr else "",
+        "leaves_arg": fill("ert/leaves_port/tb_arg.inc.tmpl") if e.ddr else "",
+    })
+
+
+def c_driver(identifier: str, ddr: bool) -> str:
+    """The C driver (``hls_kernels/ert/capi.cpp.tmpl``) that
+    :func:`hwcodesign.verify.csim.build_library` compiles beside the kernel of the export
+    whose top function is ``identifier``: ``hwc_predict``, which passes the table that
+    ``hwc_set_leaves`` copied to the kernel's leaves port when ``ddr`` (leaf_storage 'ddr')."""
+    return fill("ert/capi.cpp.tmpl", {
+        "name": identifier, "ns": _namespace(identifier),
+        "leaves_arg": fill("ert/leaves_port/capi_arg.inc.tmpl") if ddr else ""})
 
 
 def _build_tcl(e: _Export) -> str:
-    return render(template("ert/build.tcl.tmpl"), {
+    return fill("ert/build.tcl.tmpl", {
         **e.common(), "banner": e.banner("#", "build.tcl: Vitis HLS build"),
         "part": e.part, "clock_period_ns": clock_period_text(e.clock_mhz),
         "clock_mhz": f"{e.clock_mhz:g}",
         "default_steps": " ".join(DEFAULT_STEPS),
-    }, "build.tcl.tmpl")
+    })
 
 
 def _readme(e: _Export) -> str:
@@ -664,12 +487,8 @@ def _readme(e: _Export) -> str:
            else f"DL leaves: {c.codebook.nonzeros} coefficients Q{c.codebook.code_frac} over "
                 f"{c.codebook.size} atoms Q{c.codebook.atom_frac}")
         + " |" for i, c in enumerate(fixed.cascades))
-    leaves_interface = ""
-    if e.ddr:
-        leaves_interface = (f"- `leaves`: m_axi (bundle gmem1), {e.offsets[-1]} `leaf_t` values "
-                            f"({e.types['leaf_t'][0]}-bit) from `tb_data/leaves.bin`.\n")
     readme_name = re.sub(r"([\\`*_{}\[\]()#+\-.!<>|~])", r"\\\1", c_comment(e.name))
-    return render(template("ert/README.md.tmpl"), {
+    return fill("ert/README.md.tmpl", {
         **e.common(),
         "version": __version__,
         "model_text": f"the model \"{readme_name}\"" if e.name else "an unnamed model",
@@ -677,15 +496,14 @@ def _readme(e: _Export) -> str:
         "default_steps": " ".join(DEFAULT_STEPS), "part": e.part,
         "clock_mhz": f"{e.clock_mhz:g}", "clock_period_ns": clock_period_text(e.clock_mhz),
         "ap_include_flag": "-isystem <hls4ml>/templates/vivado/ap_types " if e.ap_types else "",
-        "leaves_signature": ",\n    const leaf_t *leaves" if e.ddr else "",
+        "leaves_signature": fill("ert/leaves_port/readme_signature.inc.tmpl") if e.ddr else "",
         "file_rows": _file_rows(e.ident, e.ddr),
         "out_frac": spec.out_frac, "out_scale": f"2^{spec.out_frac} = {1 << spec.out_frac}",
-        "leaves_interface": leaves_interface,
+        "leaves_interface": (fill("ert/leaves_port/readme_interface.tmpl", {
+            "leaf_words": e.offsets[-1], "leaf_bits": e.types["leaf_t"][0]}) if e.ddr else ""),
         "leaf_storage": e.storage, "leaf_storage_note": _STORAGE_NOTES[e.storage],
         "ap_types": str(e.ap_types).lower(), "type_note": e.type_note,
-        "uram_note": ("\nUltraScale+ URAM content cannot be initialised by the bitstream; if "
-                      "vitis_hls will not map these ROMs to URAM, use `bram` or `ddr`.\n"
-                      if e.storage == "uram" else ""),
+        "uram_note": fill("ert/readme_uram_note.tmpl") if e.storage == "uram" else "",
         "cascade_rows": cascade_rows,
         "spec_rows": "\n".join(f"| {k} | {v} |" for k, v in spec.to_dict().items()),
         "recip": fixed.recip, "recip_frac": spec.recip_frac, "recip_bits": fixed.recip_bits,
@@ -695,17 +513,10 @@ def _readme(e: _Export) -> str:
         "leaf_fracs": ", ".join(str(c.leaf_frac) for c in fixed.cascades),
         "arithmetic": _arithmetic_text(fixed_ert.__doc__ or ""),
         "tb_images": len(e.faces), "tb_faces": int(e.expected.shape[0]),
-        "leaves_layout": ("- `leaves.bin`: `\"HWCLEAF1\"`, u32 bytes per value (1, 2 or 4), u32 "
-                          "count, then count signed values: the leaves of cascade 0, 1, ...,\n"
-                          "  leaf-major: leaf 0 of every tree (padded with zero-leaf trees to a "
-                          "multiple of trees_in_parallel),\n  then leaf 1, ..., each 2N "
-                          "coordinates (x0, y0, ...); tree t's leaf l of cascade c starts at\n"
-                          "  `C<c>_LEAF_OFFSET + (l * TREES + t) * 2N`, so that the rows one "
-                          "cascade reads lie in fewer memory pages"
-                          + (" (with per-leaf scales these are the mantissas; their shifts "
-                             "`C<c>_LEAF_EXP` are on chip, in the data header)"
-                             if _has_exps(e.fixed) else "") + ".\n" if e.ddr else ""),
-    }, "README.md.tmpl")
+        "leaves_layout": (fill("ert/leaves_port/readme_layout.tmpl", {
+            "mantissas_note": (fill("ert/leaves_port/readme_mantissas.inc.tmpl")
+                               if _has_exps(e.fixed) else "")}) if e.ddr else ""),
+    })
 
 
 def _config(e: _Export, extra_config: dict | None) -> str:

@@ -56,6 +56,17 @@ def template(relative: str) -> str:
                           "package installed with its hls_kernels data?") from None
 
 
+def fill(relative: str, values: dict | None = None) -> str:
+    """The bundled template ``relative`` with its placeholders filled by :func:`render`.
+
+    A fragment (a name ending ``.inc.tmpl``) comes back without the newline that ends its file:
+    it fills a placeholder inside a line of a larger template (one that adds optional lines
+    begins with an empty line, so that it continues the line of its placeholder).  Any other
+    template, a whole file or a block of whole lines, comes back as the file holds it."""
+    text = render(template(relative), values or {}, relative)
+    return text.removesuffix("\n") if relative.endswith(".inc.tmpl") else text
+
+
 def int_type(bits: int, signed: bool) -> str:
     """The narrowest ``<cstdint>`` type of ``bits`` bits (ExportError above 64)."""
     if bits > CONTAINER_BITS[-1]:

@@ -262,7 +262,7 @@ def build_library(project_dir, *, build_dir=None, opt_flags=("-O2",), ap_types_i
     """Compile the kernel and the C driver ``hwc_predict`` into ``lib<name>.so`` (in
     ``build_dir``, default ``<project>/gpp_build``) and return its path.  ``opt_flags`` replace
     ``-O2`` (e.g. ``("-O3", "-march=native")``)."""
-    from ..emit.hls_project import render, template
+    from ..emit.hls_ert import c_driver
 
     root, config = _project(project_dir)
     name = config["identifier"]
@@ -270,9 +270,7 @@ def build_library(project_dir, *, build_dir=None, opt_flags=("-O2",), ap_types_i
     out.mkdir(parents=True, exist_ok=True)
     ddr = config.get("design", {}).get("leaf_storage") == "ddr"
     driver = out / f"{name}_capi.cpp"
-    text = render(template("ert/capi.cpp.tmpl"), {
-        "name": name, "ns": f"{name}_model",
-        "leaves_arg": ", leaf_table" if ddr else ""}, "capi.cpp.tmpl")
+    text = c_driver(name, ddr)
     if not driver.is_file() or driver.read_text() != text:
         driver.write_text(text)
     flags = [f for f in BASE_FLAGS if f != "-O2"] + list(opt_flags) + [

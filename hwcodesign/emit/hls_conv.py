@@ -39,10 +39,11 @@ from .hls_project import (
     check_target,
     clock_period_ns,
     clock_period_text,
+    fill,
     int_type,
     merge,
     publish,
-    render,
+    render,  # noqa: F401  (verify.conv_project imports it from here)
     template,
     yaml_safe,
 )
@@ -136,7 +137,7 @@ class _Export:
 
     @property
     def ns(self) -> str:
-        return f"{self.ident}_layer"
+        return _namespace(self.ident)
 
     @property
     def output_size(self) -> tuple[int, int]:
@@ -219,72 +220,37 @@ def exact_loops(e: _Export) -> dict[str, tuple[bool, int]]:
     return {k: (v <= limit, v) for k, v in loops.items()}
 
 
-def _constants(e: _Export) -> str:
+def _variant(e: _Export) -> str:
+    """The template variant of the layer: ``"vq"``, ``"dl"`` (codebook structures) or
+    ``"direct"``."""
+    return e.fixed.method if e.structure == "codebook" else "direct"
+
+
+def _constant_values(e: _Export) -> dict:
+    """The kernel header's geometry and spec constants, and the ``*_EXACT`` flags with their
+    bounds (``conv/constants_<variant>.inc.tmpl`` takes the ones of its variant)."""
     f, spec = e.fixed, e.spec
     (h, w), (ho, wo) = e.input_size, e.output_size
     (kh, kw), (sh, sw), (dh, dw) = f.kernel_size, f.stride, f.dilation
     top, _, left, _ = f.pad
-    lines = [
-        f"constexpr int N_IN = {f.in_channels};      // input channels N",
-        f"constexpr int N_OUT = {f.out_channels};     // output channels M",
-        f"constexpr int IN_H = {h};", f"constexpr int IN_W = {w};",
-        f"constexpr int OUT_H = {ho};", f"constexpr int OUT_W = {wo};",
-        f"constexpr int KH = {kh};", f"constexpr int KW = {kw};",
-        f"constexpr int STRIDE_H = {sh};", f"constexpr int STRIDE_W = {sw};",
-        f"constexpr int DILATION_H = {dh};", f"constexpr int DILATION_W = {dw};",
-        f"constexpr int PAD_TOP = {top};   // zero padding (bottom / right follow from OUT_H / "
-        "OUT_W)",
-        f"constexpr int PAD_LEFT = {left};",
-        "constexpr int IN_VALUES = N_IN * IN_H * IN_W;      // x, channel-major, row-major",
-        "constexpr int OUT_VALUES = N_OUT * OUT_H * OUT_W;  // z, likewise",
-    ]
-    if e.structure == "codebook":
-        lines += [f"constexpr int SUB_DIM = {f.subspace_dim};    // N': channels per subspace",
-                  f"constexpr int SUBSPACES = {f.n_subspaces};  // S = N / N'",
-                  f"constexpr int REPS = {f.k};     // representatives per subspace, "
-                  f"K_{f.method}"]
-        if f.method == "dl":
-            lines += [f"constexpr int ATOMS = {f.dict_size};    // dictionary size L_dl",
-                      f"constexpr int ALPHA = {f.alpha};    // non-zeros per Lambda column"]
-    lines += [
-        f"constexpr int INPUT_BITS = {spec.input_bits};",
-        f"constexpr int INPUT_FRAC = {spec.input_frac};   // I",
-        f"constexpr int WEIGHT_BITS = {spec.weight_bits};",
-        f"constexpr int WEIGHT_FRAC = {e.weight_frac};  // F, chosen for this layer",
-    ]
-    if e.structure == "codebook":
-        if f.method == "dl":
-            lines += [f"constexpr int LAM_BITS = {spec.lam_bits};",
-                      f"constexpr int LAM_FRAC = {f.lam_frac};    // G, chosen for this layer"]
-        lines += [f"constexpr int RESPONSE_BITS = {spec.response_bits};",
-                  f"constexpr int RESPONSE_FRAC = {spec.response_frac};  // R",
-                  "constexpr int RESPONSE_SHIFT = INPUT_FRAC + WEIGHT_FRAC - RESPONSE_FRAC;"]
-    lines += [
-        f"constexpr int ACC_BITS = {spec.acc_bits};     // every accumulator",
-        f"constexpr bool ACC_SATURATE = {'true' if spec.acc_overflow == 'saturate' else 'false'};"
-        f"  // acc_overflow: {spec.acc_overflow}",
-        f"constexpr int OUT_BITS = {spec.out_bits};",
-        f"constexpr int OUT_FRAC = {spec.out_frac};     // O",
-    ]
-    if e.structure == "codebook":
-        lines.append("constexpr int OUT_SHIFT = RESPONSE_FRAC - OUT_FRAC;")
-    else:
-        lines.append("constexpr int OUT_SHIFT = INPUT_FRAC + WEIGHT_FRAC - OUT_FRAC;")
-    what = {"DOT_EXACT": "dot products", "LAMBDA_EXACT": "Lambda sums",
-            "PLUG_EXACT": "output sums"}
+    values = {"in_channels": f.in_channels, "out_channels": f.out_channels,
+              "in_h": h, "in_w": w, "out_h": ho, "out_w": wo, "kh": kh, "kw": kw,
+              "stride_h": sh, "stride_w": sw, "dilation_h": dh, "dilation_w": dw,
+              "pad_top": top, "pad_left": left,
+              "subspace_dim": f.subspace_dim, "subspaces": f.n_subspaces, "reps": f.k,
+              "atoms": f.dict_size, "alpha": f.alpha,
+              "input_bits": spec.input_bits, "input_frac": spec.input_frac,
+              "weight_bits": spec.weight_bits, "weight_frac": e.weight_frac,
+              "lam_bits": spec.lam_bits, "lam_frac": f.lam_frac,
+              "response_bits": spec.response_bits, "response_frac": spec.response_frac,
+              "acc_bits": spec.acc_bits,
+              "acc_saturate": "true" if spec.acc_overflow == "saturate" else "false",
+              "out_bits": spec.out_bits, "out_frac": spec.out_frac, "macs": e.macs}
     for key, (exact, bound) in exact_loops(e).items():
-        lines.append(f"constexpr bool {key} = {'true' if exact else 'false'};  // "
-                     f"{what[key]}: |partial sum| <= {bound:,}"
-                     f" {'<' if exact else '>='} 2^(ACC_BITS-1)")
-    formula = ("T_vq = H W N K_vq" if f.method == "vq" else "T_dl = H W (N L_dl + ALPHA S K_dl)")
-    if e.structure == "direct":
-        formula = "T_0 = OUT_H OUT_W KH KW M N"
-    lines.append(f"constexpr uint64_t MACS_PER_INPUT = {e.macs};  // {formula}")
-    checks = ["OUT_SHIFT >= 0 && OUT_SHIFT < 32"]
-    if e.structure == "codebook":
-        checks.insert(0, "RESPONSE_SHIFT >= 0 && RESPONSE_SHIFT < 32")
-    lines += [f'static_assert({c}, "shift out of range");' for c in checks]
-    return "\n".join(lines)
+        loop = key.removesuffix("_EXACT").lower()
+        values.update({f"{loop}_exact": "true" if exact else "false",
+                       f"{loop}_bound": f"{bound:,}", f"{loop}_compare": "<" if exact else ">="})
+    return values
 
 
 def _typedefs(e: _Export) -> str:
@@ -294,48 +260,23 @@ def _typedefs(e: _Export) -> str:
     return "\n".join(lines)
 
 
-def _array(ctype: str, decl: str, values: np.ndarray, doc: str) -> str:
-    return f"\n// {doc}\nstatic const {ctype} {decl} = {c_init(np.asarray(values))};\n"
-
-
 def _data(e: _Export) -> str:
     f = e.fixed
     kh, kw = f.kernel_size
+    values = {**e.common(), "banner": e.banner("//", f"{e.ident}_data.h: layer constants")}
     if e.structure == "direct":
-        note = "the dense weight W_hat and the bias."
-        arrays = _array("weight_t", "WEIGHT[KH][KW][N_IN][N_OUT]",
-                        e.dense.weight_q.transpose(2, 3, 1, 0),
-                        "per tap (u, v) and input channel n: the N_OUT filter weights, Q "
-                        "WEIGHT_FRAC")
-        arrays += _array("int32_t", "BIAS[N_OUT]", e.dense.bias_q,
-                         "bias, Q (INPUT_FRAC + WEIGHT_FRAC), within ACC_BITS")
+        values.update(weight=c_init(np.asarray(e.dense.weight_q.transpose(2, 3, 1, 0))),
+                      bias=c_init(np.asarray(e.dense.bias_q)))
     else:
         gamma = f.assignments.reshape(f.n_subspaces, kh, kw, f.out_channels).transpose(1, 2, 0, 3)
+        values.update(gamma=c_init(np.asarray(gamma)), bias=c_init(np.asarray(f.bias_q)))
         if f.method == "vq":
-            note = "the codewords, Gamma and the bias."
-            arrays = _array("weight_t", "CODEBOOK[SUBSPACES][SUB_DIM][REPS]",
-                            f.codewords_q.transpose(0, 2, 1),
-                            "per subspace and channel: component i of the K_vq codewords, Q "
-                            "WEIGHT_FRAC")
+            values["codebook"] = c_init(np.asarray(f.codewords_q.transpose(0, 2, 1)))
         else:
-            note = "the atoms, Lambda, Gamma and the bias."
-            arrays = _array("weight_t", "ATOM_BOOK[SUBSPACES][SUB_DIM][ATOMS]",
-                            f.atoms_q.transpose(0, 2, 1),
-                            "per subspace and channel: component i of the L_dl atoms, Q "
-                            "WEIGHT_FRAC")
-            arrays += _array("lam_t", "LAM[SUBSPACES][REPS][ALPHA]", f.lam_q,
-                             "per subspace and representative: its ALPHA Lambda coefficients, Q "
-                             "LAM_FRAC")
-            arrays += _array("lam_index_t", "LAM_INDEX[SUBSPACES][REPS][ALPHA]", f.lam_index,
-                             "... and the atoms they multiply")
-        arrays += _array("rep_index_t", "GAMMA[KH][KW][SUBSPACES][N_OUT]", gamma,
-                         "Gamma: per tap (u, v), subspace and output channel, the representative "
-                         "whose response is added")
-        arrays += _array("int32_t", "BIAS[N_OUT]", f.bias_q,
-                         "bias, Q RESPONSE_FRAC, within ACC_BITS")
-    return render(template("conv/data.h.tmpl"), {
-        **e.common(), "banner": e.banner("//", f"{e.ident}_data.h: layer constants"),
-        "data_note": note, "arrays": arrays}, "conv/data.h.tmpl")
+            values.update(atom_book=c_init(np.asarray(f.atoms_q.transpose(0, 2, 1))),
+                          lam=c_init(np.asarray(f.lam_q)),
+                          lam_index=c_init(np.asarray(f.lam_index)))
+    return fill(f"conv/data_{_variant(e)}.h.tmpl", values)
 
 
 def _kernel(e: _Export) -> str:
@@ -345,34 +286,45 @@ def _kernel(e: _Export) -> str:
     values = {**e.common(), "banner": e.banner("//", f"{e.ident}.cpp: the kernel"),
               "input_depth": f.in_channels * h * w, "output_depth": f.out_channels * ho * wo}
     if e.structure == "direct":
-        return render(template("conv/direct.cpp.tmpl"), values, "conv/direct.cpp.tmpl")
-    body = template(f"conv/responses_{f.method}.inc.tmpl").rstrip("\n")
-    buffers = ("// The atom responses Y of the subspace being computed, Q RESPONSE_FRAC.\n"
-               "static int32_t atom_responses[ATOMS][IN_PLANE];\n" if f.method == "dl" else "")
-    return render(template("conv/codebook.cpp.tmpl"), {
-        **values, "method_upper": f.method.upper(), "dl_buffers": buffers,
-        "dl_step": " and 2" if f.method == "dl" else "", "response_body": body,
-    }, "conv/codebook.cpp.tmpl")
+        return fill("conv/direct.cpp.tmpl", values)
+    return fill("conv/codebook.cpp.tmpl", {
+        **values, "method_upper": f.method.upper(),
+        "atom_responses": fill("conv/atom_responses_dl.tmpl") if f.method == "dl" else "",
+        "responses": fill(f"conv/responses_{f.method}.inc.tmpl"),
+    })
 
 
 def _header(e: _Export) -> str:
-    return render(template("conv/kernel.h.tmpl"), {
-        **e.common(), "banner": e.banner("//", f"{e.ident}.h: top-level signature"),
-        "typedefs": _typedefs(e), "constants": _constants(e)}, "conv/kernel.h.tmpl")
+    values = {**e.common(), **_constant_values(e)}
+    return fill("conv/kernel.h.tmpl", {
+        **values, "banner": e.banner("//", f"{e.ident}.h: top-level signature"),
+        "typedefs": _typedefs(e),
+        "spec_constants": fill(f"conv/constants_{_variant(e)}.inc.tmpl", values)})
 
 
 def _testbench(e: _Export) -> str:
-    return render(template("conv/tb.cpp.tmpl"), {
-        **e.common(), "banner": e.banner("//", f"{e.ident}_tb.cpp: testbench")},
-        "conv/tb.cpp.tmpl")
+    return fill("conv/tb.cpp.tmpl", {
+        **e.common(), "banner": e.banner("//", f"{e.ident}_tb.cpp: testbench")})
+
+
+def c_driver(identifier: str) -> str:
+    """The C driver (``hls_kernels/conv/capi.cpp.tmpl``, ``hwc_conv``) that
+    :class:`hwcodesign.verify.conv_project.ConvKernelLibrary` compiles beside the kernel of the
+    export whose top function is ``identifier``."""
+    return fill("conv/capi.cpp.tmpl", {"name": identifier, "ns": _namespace(identifier)})
+
+
+def _namespace(identifier: str) -> str:
+    """The C++ namespace of a conv kernel's types and constants."""
+    return f"{identifier}_layer"
 
 
 def _build_tcl(e: _Export) -> str:
-    return render(template("ert/build.tcl.tmpl"), {
+    return fill("ert/build.tcl.tmpl", {
         **e.common(), "banner": e.banner("#", "build.tcl: Vitis HLS build"),
         "part": e.part, "clock_period_ns": clock_period_text(e.clock_mhz),
         "clock_mhz": f"{e.clock_mhz:g}",
-        "default_steps": " ".join(DEFAULT_STEPS)}, "build.tcl.tmpl")
+        "default_steps": " ".join(DEFAULT_STEPS)})
 
 
 def _file_rows(ident: str) -> str:
@@ -388,24 +340,6 @@ def _file_rows(ident: str) -> str:
     return "\n".join(f"{path:<{width}}{what}" for path, what in rows)
 
 
-_DESIGN_CODEBOOK = """\
-The kernel works a plane at a time (weight-stationary): step 1 (and 2) computes, per subspace
-and representative, the response plane over all input positions into the on-chip buffer
-`responses[SUBSPACES][REPS][IN_H * IN_W]` ({response_bytes:,} bytes), adding the weighted input
-channel planes in order (`DOT_PLANE`, II=1); step 3 adds, per tap (u, v), subspace and output
-channel, the response plane Gamma selects, shifted by the tap, to the channel's accumulator
-plane `out_acc[N_OUT][OUT_H * OUT_W]` ({acc_bytes:,} bytes; `PLUG_COL`, II=1).  Every
-accumulator still receives its terms in the spec's order, so the result is the emulator's.
-Loops whose partial sums are proved to stay within ACC_BITS add plainly (`*_EXACT` in the
-header).  The kernel multiplies only in steps 1 and 2: {macs:,} multiplications per input, the
-formula {formula} of the reference."""
-
-_DESIGN_DIRECT = """\
-The direct convolution: for every output position, tap and input channel (`CHANNEL`
-pipelined at II=1) the N_OUT products with the dense weight are added (the weight partitioned
-by output channel).  {macs:,} multiplications per input, {formula}."""
-
-
 def _readme(e: _Export) -> str:
     from ..quantize import fixed_conv
 
@@ -414,14 +348,16 @@ def _readme(e: _Export) -> str:
     if e.structure == "codebook":
         formula = "T_vq = m^2 N K_vq" if f.method == "vq" else \
             "T_dl = m^2 (N L_dl + alpha S K_dl)"
-        design = _DESIGN_CODEBOOK.format(
-            macs=e.macs, formula=f"`{formula}` (m^2 = H W)",
-            response_bytes=f.n_subspaces * f.k * h * w * container_bytes(spec.response_bits),
-            acc_bytes=4 * f.out_channels * ho * wo)
+        design = fill("conv/readme_design_codebook.inc.tmpl", {
+            "macs": f"{e.macs:,}", "formula": f"`{formula}` (m^2 = H W)",
+            "response_bytes":
+                f"{f.n_subspaces * f.k * h * w * container_bytes(spec.response_bits):,}",
+            "acc_bytes": f"{4 * f.out_channels * ho * wo:,}"})
         emulator = "hwcodesign.verify.conv_emulator.emulate_conv"
         structure_text = f"{f.method.upper()} codebook convolution"
     else:
-        design = _DESIGN_DIRECT.format(macs=e.macs, formula="`OUT_H OUT_W KH KW M N`")
+        design = fill("conv/readme_design_direct.inc.tmpl", {
+            "macs": f"{e.macs:,}", "formula": "`OUT_H OUT_W KH KW M N`"})
         emulator = "hwcodesign.verify.conv_emulator.emulate_dense"
         structure_text = "direct convolution"
     rows = [("method", f.method), ("subspace dimension N'", f.subspace_dim),
@@ -433,7 +369,7 @@ def _readme(e: _Export) -> str:
     readme_name = re.sub(r"([\\`*_{}\[\]()#+\-.!<>|~])", r"\\\1", c_comment(e.name))
     doc = (fixed_conv.__doc__ or "").strip()
     start = doc.find("Notation:")
-    return render(template("conv/README.md.tmpl"), {
+    return fill("conv/README.md.tmpl", {
         **e.common(), "version": __version__, "structure_text": structure_text,
         "layer_text": f"the layer \"{readme_name}\"" if e.name else "an unnamed layer",
         "in_channels": f.in_channels, "out_channels": f.out_channels,
@@ -450,7 +386,7 @@ def _readme(e: _Export) -> str:
         "spec_rows": "\n".join(f"| {k} | {v} |" for k, v in spec.to_dict().items()),
         "arithmetic": doc[start:] if start >= 0 else doc,
         "tb_inputs": int(e.inputs.shape[0]),
-    }, "conv/README.md.tmpl")
+    })
 
 
 def layer_config(fixed: FixedConv, input_size: tuple[int, int]) -> dict:

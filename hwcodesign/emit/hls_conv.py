@@ -45,6 +45,7 @@ from .hls_project import (
     publish,
     render,  # noqa: F401  (verify.conv_project imports it from here)
     template,
+    typedefs,
     yaml_safe,
 )
 from .identifiers import c_comment, c_identifier, c_string_literal
@@ -254,10 +255,7 @@ def _constant_values(e: _Export) -> dict:
 
 
 def _typedefs(e: _Export) -> str:
-    lines = []
-    for name, (ctype, doc) in e.types().items():
-        lines.append(f"typedef {ctype} {name};{' ' * max(1, 24 - len(ctype) - len(name))}// {doc}")
-    return "\n".join(lines)
+    return typedefs([(name, ctype, doc) for name, (ctype, doc) in e.types().items()], 24)
 
 
 def _data(e: _Export) -> str:

@@ -30,6 +30,7 @@ from ..quantize.fixed_ert import FixedERT
 from .hls_project import (
     MARKER,
     YamlDumper,
+    ap_int_type,
     c_init,
     check_project_args,
     check_target,
@@ -40,6 +41,7 @@ from .hls_project import (
     merge,
     publish,
     template,
+    typedefs,
     yaml_safe,
 )
 from .identifiers import c_comment, c_identifier, c_string_literal
@@ -133,16 +135,14 @@ _LEAF_T_DOC = {"vq": "VQ codewords, Q of each cascade's codeword fraction",
 
 
 def _typedefs(types: dict, ap_types: bool, method: str | None = None) -> str:
-    lines = []
     docs = dict(_TYPE_DOC, **({"leaf_t": _LEAF_T_DOC[method]} if method else {}))
-    for name, (bits, signed) in types.items():
-        if ap_types:
-            ctype = f"ap_{'' if signed else 'u'}int<{bits}>"
-        else:
-            ctype = int_type(bits, signed)
-        lines.append(f"typedef {ctype} {name};{' ' * max(1, 30 - len(ctype) - len(name))}"
-                     f"// {bits} bits: {docs[name]}")
-    return "\n".join(lines)
+    return typedefs([(name, _c_type(bits, signed, ap_types), f"{bits} bits: {docs[name]}")
+                     for name, (bits, signed) in types.items()], 30)
+
+
+def _c_type(bits: int, signed: bool, ap_types: bool) -> str:
+    """A storage type: ``ap_int``/``ap_uint`` at its width, or the narrowest <cstdint> type."""
+    return ap_int_type(bits, signed) if ap_types else int_type(bits, signed)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -553,8 +553,7 @@ def _config(e: _Export, extra_config: dict | None) -> str:
             "trees_in_parallel": e.factor,
             "leaf_storage": e.storage,
             "ap_types": e.ap_types,
-            "types": {k: (f"ap_{'' if s else 'u'}int<{b}>" if e.ap_types else int_type(b, s))
-                      for k, (b, s) in e.types.items()},
+            "types": {k: _c_type(b, s, e.ap_types) for k, (b, s) in e.types.items()},
             "leaf_port_bytes_per_value": container_bytes(spec.leaf_bits) if e.ddr else None,
         },
         "target": {

@@ -67,11 +67,27 @@ def fill(relative: str, values: dict | None = None) -> str:
     return text.removesuffix("\n") if relative.endswith(".inc.tmpl") else text
 
 
+def typedefs(types: list[tuple[str, str, str]], column: int) -> str:
+    """The typedef lines (``hls_kernels/typedef.inc.tmpl``) of (name, C type, comment)
+    ``types``, one a line, each comment after at least one space and at ``column``
+    characters past ``typedef `` where the type and name leave room."""
+    return "\n".join(
+        fill("typedef.inc.tmpl", {"ctype": ctype, "name": name, "doc": doc,
+                                  "align": " " * max(1, column - len(ctype) - len(name))})
+        for name, ctype, doc in types)
+
+
 def int_type(bits: int, signed: bool) -> str:
     """The narrowest ``<cstdint>`` type of ``bits`` bits (ExportError above 64)."""
     if bits > CONTAINER_BITS[-1]:
         raise ExportError(f"no standard integer type holds {bits} bits")
     return f"{'' if signed else 'u'}int{container_bits(bits)}_t"
+
+
+def ap_int_type(bits: int, signed: bool) -> str:
+    """Xilinx's arbitrary-precision integer type of ``bits`` bits: ``ap_int<bits>`` or
+    ``ap_uint<bits>``."""
+    return f"ap_{'' if signed else 'u'}int<{bits}>"
 
 
 def c_init(a: np.ndarray, per_line: int | None = None, level: int = 1) -> str:

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from ..bitwidth import CONTAINER_BITS, container_bits
 from ..config import KERNEL_CLOCK_MHZ, check_value
 from ..errors import ConfigError, ExportError
 from ..resources import bundled
@@ -55,12 +56,38 @@ def template(relative: str) -> str:
                           "package installed with its hls_kernels data?") from None
 
 
+def fill(relative: str, values: dict | None = None) -> str:
+    """The bundled template ``relative`` with its placeholders filled by :func:`render`.
+
+    A fragment (a name ending ``.inc.tmpl``) comes back without the newline that ends its file:
+    it fills a placeholder inside a line of a larger template (one that adds optional lines
+    begins with an empty line, so that it continues the line of its placeholder).  Any other
+    template, a whole file or a block of whole lines, comes back as the file holds it."""
+    text = render(template(relative), values or {}, relative)
+    return text.removesuffix("\n") if relative.endswith(".inc.tmpl") else text
+
+
+def typedefs(types: list[tuple[str, str, str]], column: int) -> str:
+    """The typedef lines (``hls_kernels/typedef.inc.tmpl``) of (name, C type, comment)
+    ``types``, one a line, each comment after at least one space and at ``column``
+    characters past ``typedef `` where the type and name leave room."""
+    return "\n".join(
+        fill("typedef.inc.tmpl", {"ctype": ctype, "name": name, "doc": doc,
+                                  "align": " " * max(1, column - len(ctype) - len(name))})
+        for name, ctype, doc in types)
+
+
 def int_type(bits: int, signed: bool) -> str:
     """The narrowest ``<cstdint>`` type of ``bits`` bits (ExportError above 64)."""
-    for width in (8, 16, 32, 64):
-        if bits <= width:
-            return f"{'' if signed else 'u'}int{width}_t"
-    raise ExportError(f"no standard integer type holds {bits} bits")
+    if bits > CONTAINER_BITS[-1]:
+        raise ExportError(f"no standard integer type holds {bits} bits")
+    return f"{'' if signed else 'u'}int{container_bits(bits)}_t"
+
+
+def ap_int_type(bits: int, signed: bool) -> str:
+    """Xilinx's arbitrary-precision integer type of ``bits`` bits: ``ap_int<bits>`` or
+    ``ap_uint<bits>``."""
+    return f"ap_{'' if signed else 'u'}int<{bits}>"
 
 
 def c_init(a: np.ndarray, per_line: int | None = None, level: int = 1) -> str:

@@ -22,8 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..bitwidth import container_bytes
 from ..errors import ExportError
 from ..quantize.fixed_ert import FixedERT
+from .tree_padding import padded_cascade
+from .tree_padding import padded_trees as padded_trees  # re-exported: the kernel's tree count
 
 FACES_MAGIC, LANDMARKS_MAGIC, LEAVES_MAGIC = b"HWCFACE1", b"HWCLMRK1", b"HWCLEAF1"
 
@@ -65,28 +68,6 @@ def read_landmarks(path: str | os.PathLike, n_landmarks: int | None = None) -> n
     return np.frombuffer(data, dtype="<i4", offset=16).astype(np.int32).reshape(f, -1, 2)
 
 
-def leaf_bytes(leaf_bits: int) -> int:
-    """Bytes of the container of one leaf value (in leaves.bin and on the DDR port)."""
-    return 1 if leaf_bits <= 8 else 2 if leaf_bits <= 16 else 4
-
-
-def padded_trees(n_trees: int, trees_in_parallel: int) -> int:
-    """Trees of a cascade in the kernel: rounded up to a multiple of ``trees_in_parallel`` (the
-    padding trees have zero leaves, which change nothing)."""
-    return -(-n_trees // trees_in_parallel) * trees_in_parallel
-
-
-def padded_cascade(cas, factor: int):
-    """(split_idx, thresh_q, leaves_q, leaf_exp or None) of a cascade padded with zero-leaf
-    trees."""
-    extra = padded_trees(cas.n_trees, factor) - cas.n_trees
-    if not extra:
-        return cas.split_idx, cas.thresh_q, cas.leaves_q, cas.leaf_exp
-    pad = lambda a: np.concatenate([a, np.zeros((extra,) + a.shape[1:], a.dtype)])  # noqa: E731
-    return (pad(cas.split_idx), pad(cas.thresh_q), pad(cas.leaves_q),
-            None if cas.leaf_exp is None else pad(cas.leaf_exp))
-
-
 def leaf_table(fixed: FixedERT, trees_in_parallel: int = 1) -> np.ndarray:
     """Every cascade's leaves (padded to ``trees_in_parallel``) as one flat int64 array:
     cascade, leaf, tree, coordinate (leaf-major; the kernel reads the row of tree t's leaf l of
@@ -97,7 +78,7 @@ def leaf_table(fixed: FixedERT, trees_in_parallel: int = 1) -> np.ndarray:
 
 def write_leaves(fixed: FixedERT, trees_in_parallel: int = 1) -> bytes:
     """``leaves.bin``: the leaf table a 'ddr' kernel reads through its ``leaves`` port."""
-    size = leaf_bytes(fixed.spec.leaf_bits)
+    size = container_bytes(fixed.spec.leaf_bits)  # leaf_bits <= 24: 1, 2 or 4
     table = leaf_table(fixed, trees_in_parallel)
     return (LEAVES_MAGIC + struct.pack("<II", size, len(table))
             + table.astype(f"<i{size}").tobytes())

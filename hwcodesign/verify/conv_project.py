@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..emit.hls_conv import KIND, read_tensors, render, template
+from ..emit.hls_conv import KIND, c_driver, read_tensors
 from ..errors import ExportError, VerifyError
 from ..quantize.fixed_conv import ConvQuantSpec
 from .csim import BASE_FLAGS, BUILD_DIR, _compile, execute_testbench, read_project
@@ -167,8 +167,7 @@ class ConvKernelLibrary:
         out = Path(build_dir) if build_dir else self.root / BUILD_DIR
         out.mkdir(parents=True, exist_ok=True)
         driver = out / f"{name}_capi.cpp"
-        text = render(template("conv/capi.cpp.tmpl"), {"name": name, "ns": f"{name}_layer"},
-                      "conv/capi.cpp.tmpl")
+        text = c_driver(name)
         if not driver.is_file() or driver.read_text() != text:
             driver.write_text(text)
         flags = [f for f in BASE_FLAGS if f != "-O2"] + list(opt_flags) + [

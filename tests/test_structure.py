@@ -110,3 +110,14 @@ def test_stages_import_upstream_only():
     wrong = sorted(f"{a} -> {b}" for a, targets in edges.items() for b in targets
                    if _stage(a) != _stage(b) and STAGE_RANK[_stage(b)] >= STAGE_RANK[_stage(a)])
     assert not wrong, "imports against the stage order: " + ", ".join(wrong)
+
+
+def test_no_function_over_100_lines():
+    long = []
+    for path in sorted((REPO / "hwcodesign").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                lines = node.end_lineno - node.lineno + 1
+                if lines > 100:
+                    long.append(f"{path.relative_to(REPO)}:{node.lineno} {node.name} ({lines})")
+    assert not long, "functions over 100 lines: " + ", ".join(long)

@@ -58,119 +58,150 @@ def emulate(fixed: FixedERT, images, boxes=None, counters: Counters | None = Non
     bottom), or a list of (image, boxes) with ``boxes=None``.  ``counters``, if given, is filled
     with what the hardware does."""
     spec = fixed.spec
-    s, c_frac, r_frac, d_frac = spec.shape_frac, spec.coef_frac, spec.recip_frac, spec.delta_frac
+    s = spec.shape_frac
     items = [(images, boxes)] if boxes is not None else list(images)
-    batch = FaceBatch.from_items(items)  # one flat pixel buffer, each image once
+    faces = _Faces(FaceBatch.from_items(items))  # one flat pixel buffer, each image once
     n = fixed.n_landmarks
-    pixels, zero = batch.pixels, batch.outside
-    base, width, height = batch.base, batch.width.astype(np.int64), batch.height.astype(np.int64)
-    width_u, height_u = width.astype(np.uint64), height.astype(np.uint64)
-    box = batch.boxes
-    faces = len(box)
-    left, top = box[:, 0:1], box[:, 1:2]
-    w, h = box[:, 2:3] - left, box[:, 3:4] - top
     if counters is not None:
-        counters.faces += faces
-    if faces == 0:
+        counters.faces += faces.count
+    if faces.count == 0:
         return np.zeros((0, n, 2), np.int32)
-
-    acc_bits, half = spec.shape_bits, np.int64(1) << np.int64(s - 1)
-    cur = np.broadcast_to(fixed.mean_q, (faces, n, 2)).astype(np.int64).copy()
-    fqx, fqy = fixed.fq[:, 0], fixed.fq[:, 1]
-    k = c_frac + d_frac - s
-    rows = np.arange(faces)[:, None]
-    leaf_bytes = byte_count(spec.leaf_bits)
-    exp_bytes = byte_count(spec.leaf_exponent_bits)  # 0 without per-leaf shifts
+    cur = np.broadcast_to(fixed.mean_q, (faces.count, n, 2)).astype(np.int64).copy()
     keys = COUNTER_KEYS + (CODEBOOK_KEYS if any(c.codebook is not None for c in fixed.cascades)
                            else ())
     for ci, cas in enumerate(fixed.cascades):
         count = dict.fromkeys(keys, 0)
-        # 1. similarity from the mean shape to the current shape
-        if n > 1:
-            dot_p = cur[:, :, 0] @ fqx + cur[:, :, 1] @ fqy
-            dot_q = cur[:, :, 1] @ fqx - cur[:, :, 0] @ fqy
-            shift, room = s + r_frac - c_frac, 62 - fixed.recip_bits
-            dp = sat(dot_p >> spec.mean_frac, room)
-            dq = sat(dot_q >> spec.mean_frac, room)
-            p = sat((dp * fixed.recip) >> shift, spec.coef_bits)[:, None]
-            q = sat((dq * fixed.recip) >> shift, spec.coef_bits)[:, None]
-            count["transform_macs"] += faces * (4 * n + 2)
-        else:
-            p = np.full((faces, 1), 1 << c_frac, np.int64)
-            q = np.zeros((faces, 1), np.int64)
-        # 2. feature pixels
-        dx, dy = cas.deltas_q[:, 0], cas.deltas_q[:, 1]
-        flat_shape = cur.reshape(faces, 2 * n)
-        ax, ay = flat_shape[:, 2 * cas.anchor_idx], flat_shape[:, 2 * cas.anchor_idx + 1]
-        ux = p * dx
-        ux -= q * dy
-        ux >>= k
-        ux += ax
-        uy = q * dx
-        uy += p * dy
-        uy >>= k
-        uy += ay
-        px = w * ux
-        px += (left << s) + half
-        px >>= s
-        py = h * uy
-        py += (top << s) + half
-        py >>= s
-        pool = cas.feature_pool_size
-        count["feature_macs"] += faces * pool * 6
-        # 0 <= px < width as one unsigned compare (a negative px is >= 2^63 as uint64)
-        inside = (px.view(np.uint64) < width_u) & (py.view(np.uint64) < height_u)
-        feat = pixels[np.where(inside, base + py * width + px, zero)].astype(np.int16)
-        count["image_reads"] += feat.size
-        count["bytes_image"] += feat.size
-        count["bytes_pool"] += faces * pool * (index_byte_count(n)
-                                                + 2 * byte_count(spec.delta_bits))
-        # 3. trees, all at once a level at a time
-        t, n_split = cas.thresh_q.shape
-        node = np.zeros((faces, t), dtype=np.intp)
-        tree_base = np.arange(t) * n_split
-        split_bytes = 2 * index_byte_count(pool) + byte_count(spec.threshold_bits)
-        i1, i2, th = _split_tables(cas)
-        flat_feat, feat_row = feat.reshape(-1), rows * pool
-        for _ in range(cas.depth):
-            at = tree_base + node
-            go_left = flat_feat[feat_row + i1[at]] - flat_feat[feat_row + i2[at]] > th[at]
-            node = 2 * node + 2 - go_left
-            count["comparisons"] += go_left.size
-            count["bytes_splits"] += go_left.size * split_bytes
-        leaf = node - n_split  # (B, T)
-        flat_cur = cur.reshape(faces, 2 * n)
-        code = cas.codebook
-        if code is not None and code.method == "dl":
-            flat_cur = _dl_step(flat_cur, code, leaf, acc_bits, spec.acc_overflow)
-            count["code_adds"] += faces * t * code.nonzeros
-            count["decode_macs"] += faces * 2 * n * code.size
-            count["leaf_adds"] += faces * 2 * n
-            count["bytes_leaves"] += faces * t * code.nonzeros * (
-                index_byte_count(code.size) + byte_count(spec.code_bits))
-            count["bytes_codebook"] += faces * 2 * n * code.size * byte_count(spec.atom_bits)
-        else:
-            leaves = _leaf_matrix(cas)
-            chosen = leaf + (np.arange(t) * (n_split + 1))
-            flat_cur = _accumulate(flat_cur, leaves, chosen, cas.leaf_shift, acc_bits,
-                                   spec.acc_overflow)
-            count["leaf_adds"] += faces * t * 2 * n
-            if code is None:
-                count["bytes_leaves"] += faces * t * 2 * n * leaf_bytes
-                count["bytes_leaf_exps"] += faces * t * exp_bytes
-            else:  # VQ: the leaf's code, then its codeword (and the codeword's shift)
-                count["bytes_leaves"] += faces * t * index_byte_count(code.size)
-                count["bytes_codebook"] += faces * t * (
-                    2 * n * byte_count(spec.codeword_bits) + exp_bytes)
-        cur = flat_cur.reshape(faces, n, 2)
+        p, q = _similarity(fixed, cur, count)
+        feat = _feature_pixels(fixed, cas, cur, p, q, faces, count)
+        leaf = _walk(cas, feat, spec, count)
+        cur = _add_leaves(fixed, cas, cur, leaf, count)
         if counters is not None:
             counters.add(ci, count)
-    out = np.empty((faces, n, 2), dtype=np.int64)
+    left, top, w, h = faces.left, faces.top, faces.w, faces.h
+    out = np.empty((faces.count, n, 2), dtype=np.int64)
     out[:, :, 0] = ((left << s) + w * cur[:, :, 0]) >> (s - spec.out_frac)
     out[:, :, 1] = ((top << s) + h * cur[:, :, 1]) >> (s - spec.out_frac)
     if counters is not None:
-        counters.output_macs += faces * 2 * n
+        counters.output_macs += faces.count * 2 * n
     return wrap(out, 32).astype(np.int32)
+
+
+class _Faces:
+    """The batch's pixels and boxes in the integer forms the kernel's steps use."""
+
+    def __init__(self, batch: FaceBatch) -> None:
+        self.pixels, self.zero, self.base = batch.pixels, batch.outside, batch.base
+        self.width, self.height = batch.width.astype(np.int64), batch.height.astype(np.int64)
+        self.width_u, self.height_u = self.width.astype(np.uint64), self.height.astype(np.uint64)
+        box = batch.boxes
+        self.count = len(box)
+        self.left, self.top = box[:, 0:1], box[:, 1:2]
+        self.w, self.h = box[:, 2:3] - self.left, box[:, 3:4] - self.top
+
+
+def _similarity(fixed: FixedERT, cur: np.ndarray, count: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Step 1: the similarity (p, q), each (B, 1) Q coef_frac, from the mean shape to ``cur``."""
+    spec, faces, n = fixed.spec, cur.shape[0], cur.shape[1]
+    if n == 1:
+        return (np.full((faces, 1), 1 << spec.coef_frac, np.int64),
+                np.zeros((faces, 1), np.int64))
+    fqx, fqy = fixed.fq[:, 0], fixed.fq[:, 1]
+    dot_p = cur[:, :, 0] @ fqx + cur[:, :, 1] @ fqy
+    dot_q = cur[:, :, 1] @ fqx - cur[:, :, 0] @ fqy
+    shift, room = spec.shape_frac + spec.recip_frac - spec.coef_frac, 62 - fixed.recip_bits
+    dp = sat(dot_p >> spec.mean_frac, room)
+    dq = sat(dot_q >> spec.mean_frac, room)
+    p = sat((dp * fixed.recip) >> shift, spec.coef_bits)[:, None]
+    q = sat((dq * fixed.recip) >> shift, spec.coef_bits)[:, None]
+    count["transform_macs"] += faces * (4 * n + 2)
+    return p, q
+
+
+def _feature_pixels(fixed: FixedERT, cas, cur, p, q, faces: _Faces, count: dict) -> np.ndarray:
+    """Step 2: the cascade's feature-pool pixels (B, P) int16 (0 outside the image)."""
+    spec, n = fixed.spec, fixed.n_landmarks
+    s, k = spec.shape_frac, spec.coef_frac + spec.delta_frac - spec.shape_frac
+    half = np.int64(1) << np.int64(s - 1)
+    dx, dy = cas.deltas_q[:, 0], cas.deltas_q[:, 1]
+    flat_shape = cur.reshape(faces.count, 2 * n)
+    ax, ay = flat_shape[:, 2 * cas.anchor_idx], flat_shape[:, 2 * cas.anchor_idx + 1]
+    ux = p * dx
+    ux -= q * dy
+    ux >>= k
+    ux += ax
+    uy = q * dx
+    uy += p * dy
+    uy >>= k
+    uy += ay
+    px = faces.w * ux
+    px += (faces.left << s) + half
+    px >>= s
+    py = faces.h * uy
+    py += (faces.top << s) + half
+    py >>= s
+    pool = cas.feature_pool_size
+    count["feature_macs"] += faces.count * pool * 6
+    # 0 <= px < width as one unsigned compare (a negative px is >= 2^63 as uint64)
+    inside = (px.view(np.uint64) < faces.width_u) & (py.view(np.uint64) < faces.height_u)
+    feat = faces.pixels[np.where(inside, faces.base + py * faces.width + px,
+                                 faces.zero)].astype(np.int16)
+    count["image_reads"] += feat.size
+    count["bytes_image"] += feat.size
+    count["bytes_pool"] += faces.count * pool * (index_byte_count(n)
+                                                  + 2 * byte_count(spec.delta_bits))
+    return feat
+
+
+def _walk(cas, feat: np.ndarray, spec, count: dict) -> np.ndarray:
+    """Step 3: every tree walked, all at once a level at a time; the leaf (B, T) each reaches."""
+    faces, pool = feat.shape
+    t, n_split = cas.thresh_q.shape
+    node = np.zeros((faces, t), dtype=np.intp)
+    tree_base = np.arange(t) * n_split
+    split_bytes = 2 * index_byte_count(pool) + byte_count(spec.threshold_bits)
+    i1, i2, th = _split_tables(cas)
+    flat_feat, feat_row = feat.reshape(-1), np.arange(faces)[:, None] * pool
+    for _ in range(cas.depth):
+        at = tree_base + node
+        go_left = flat_feat[feat_row + i1[at]] - flat_feat[feat_row + i2[at]] > th[at]
+        node = 2 * node + 2 - go_left
+        count["comparisons"] += go_left.size
+        count["bytes_splits"] += go_left.size * split_bytes
+    return node - n_split
+
+
+def _add_leaves(fixed: FixedERT, cas, cur: np.ndarray, leaf: np.ndarray, count: dict
+                ) -> np.ndarray:
+    """Step 4: the reached leaves summed exactly and added to the shape under the overflow
+    rule (plain and VQ leaves as leaf vectors, DL leaves through the dictionary)."""
+    spec = fixed.spec
+    faces, n = cur.shape[0], cur.shape[1]
+    t, n_split = cas.thresh_q.shape
+    exp_bytes = byte_count(spec.leaf_exponent_bits)  # 0 without per-leaf shifts
+    flat_cur = cur.reshape(faces, 2 * n)
+    code = cas.codebook
+    if code is not None and code.method == "dl":
+        flat_cur = _dl_step(flat_cur, code, leaf, spec.shape_bits, spec.acc_overflow)
+        count["code_adds"] += faces * t * code.nonzeros
+        count["decode_macs"] += faces * 2 * n * code.size
+        count["leaf_adds"] += faces * 2 * n
+        count["bytes_leaves"] += faces * t * code.nonzeros * (
+            index_byte_count(code.size) + byte_count(spec.code_bits))
+        count["bytes_codebook"] += faces * 2 * n * code.size * byte_count(spec.atom_bits)
+        return flat_cur.reshape(faces, n, 2)
+    leaves = _leaf_matrix(cas)
+    chosen = leaf + (np.arange(t) * (n_split + 1))
+    flat_cur = _accumulate(flat_cur, leaves, chosen, cas.leaf_shift, spec.shape_bits,
+                           spec.acc_overflow)
+    count["leaf_adds"] += faces * t * 2 * n
+    if code is None:
+        count["bytes_leaves"] += faces * t * 2 * n * byte_count(spec.leaf_bits)
+        count["bytes_leaf_exps"] += faces * t * exp_bytes
+    else:  # VQ: the leaf's code, then its codeword (and the codeword's shift)
+        count["bytes_leaves"] += faces * t * index_byte_count(code.size)
+        count["bytes_codebook"] += faces * t * (
+            2 * n * byte_count(spec.codeword_bits) + exp_bytes)
+    return flat_cur.reshape(faces, n, 2)
 
 
 def _cached(cas, key: str, sources: tuple, make):

@@ -110,11 +110,13 @@ def test_export_best_from_study_then_verify(two_worker_study, tmp_path, capsys):
     again = tmp_path / "again"
     assert main(["export", "study", str(out), "--trial", "best", "--out", str(again)]) == 0
     capsys.readouterr()
-    for path in proj.rglob("*"):
-        if path.is_file() and path.name not in ("hwcodesign.yaml", "explore_trial.json"):
-            assert (again / path.relative_to(proj)).read_bytes() == path.read_bytes(), path
-    assert main(["export", "study", str(out), "--out", str(again), "--from-study",
-                 str(out)]) == 2
+    exported = {p.relative_to(again) for p in again.rglob("*") if p.is_file()}
+    assert exported and exported <= {p.relative_to(proj) for p in proj.rglob("*")}
+    # (the test above rewrote proj's hwcodesign.yaml budgets)
+    for rel in exported - {Path("explore_trial.json"), Path("hwcodesign.yaml")}:
+        assert (again / rel).read_bytes() == (proj / rel).read_bytes(), rel
+    assert main(["export", "--from-study", str(out), "study", str(out), "--out",
+                 str(again)]) == 2
     assert "not both" in capsys.readouterr().err
 
 

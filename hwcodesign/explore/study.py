@@ -12,8 +12,8 @@
   before its first heartbeat is caught by :func:`fail_stale`.  Completed trials are in the
   database and are never redone.  Journal storages have no heartbeats: a
   killed worker's trial stays RUNNING there.
-- **Workers** are real processes (``python -m hwcodesign.explore.worker``); each loops until
-  the study holds ``trials`` finished trials (completed, or failed with a recorded error such
+- **Workers** are real processes (``python -m hwcodesign.cli.explore_worker``); each loops
+  until the study holds ``trials`` finished trials (completed, or failed with a recorded error such
   as a design the model cannot have) and no retry is waiting.
 - **Samplers**: ``grid`` (every combination of the varied dimensions), ``random``, ``nsga2``
   and ``tpe``, both multi-objective; the budgets reach them as trial constraints
@@ -255,7 +255,7 @@ def _grid_exhausted(study, optuna) -> bool:
 def worker_command(storage_url: str, study_name: str, worker: int, out_dir, heartbeat: int,
                    num_threads: int) -> list[str]:
     """The command line of one worker process."""
-    return [sys.executable, "-m", "hwcodesign.explore.worker", "--storage", storage_url,
+    return [sys.executable, "-m", "hwcodesign.cli.explore_worker", "--storage", storage_url,
             "--study", study_name, "--worker", str(worker), "--out", str(out_dir),
             "--heartbeat", str(heartbeat), "--threads", str(num_threads)]
 

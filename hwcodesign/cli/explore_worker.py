@@ -1,8 +1,10 @@
-"""One exploration worker process: ``python -m hwcodesign.explore.worker --storage URL --study
-NAME [--worker I] [--out DIR] [--heartbeat S] [--threads T]``.
+"""One exploration worker process: ``python -m hwcodesign.cli.explore_worker --storage URL
+--study NAME [--worker I] [--out DIR] [--heartbeat S] [--threads T]``.
 
 ``hwcodesign explore --workers N`` starts N of these; each opens the shared study, runs trials
-until the study has its target number and exits (see :func:`.study.run_worker`).
+until the study has its target number and exits (see
+:func:`hwcodesign.explore.study.run_worker`).  It lives with the command line, which parses
+arguments; the study's code stays free of argparse.
 """
 
 from __future__ import annotations
@@ -14,7 +16,8 @@ from ..errors import HwcodesignError
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m hwcodesign.explore.worker")
+    """Run one worker with the command line ``argv``; its exit code."""
+    p = argparse.ArgumentParser(prog="python -m hwcodesign.cli.explore_worker")
     p.add_argument("--storage", required=True)
     p.add_argument("--study", required=True)
     p.add_argument("--worker", type=int, default=0)
@@ -23,7 +26,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int, default=1)
     args = p.parse_args(argv)
     try:
-        from .study import open_study, run_worker
+        from ..explore.study import open_study, run_worker
 
         study, space = open_study(None, args.storage, args.study, resume=True,
                                   heartbeat=args.heartbeat, worker=args.worker)

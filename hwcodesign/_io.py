@@ -1,27 +1,82 @@
-"""Atomic file writes: write to a temporary file beside the target, then rename over it.
+"""Atomic file writes and bounded YAML reads.
 
-A crash or an error mid-write never leaves a half-written model, kernel or report behind.
+Writes go to a temporary file beside the target, then rename over it: a crash or an error
+mid-write never leaves a half-written model, kernel or report behind.  Only regular files are
+replaced: a folder, device, FIFO or socket at the path is refused (so ``--out /dev/null`` never
+replaces ``/dev/null``).  A symbolic link is written through: the file it points to is
+replaced and the link kept.  New files get the mode the umask gives (0666 & ~umask); a
+replaced file keeps its mode.
+
+YAML is read with ``yaml.safe_load`` semantics (no Python objects) and a bounded cost: at most
+:data:`MAX_YAML_BYTES` of text and :data:`MAX_YAML_NODES` values once its aliases are expanded,
+so that a small file of nested aliases cannot become gigabytes downstream.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import stat
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
 
+#: largest YAML text read (a configuration, spec, space or target file is a few kB)
+MAX_YAML_BYTES = 4 << 20
+#: most values one YAML document may hold once its aliases (``*name``) are expanded
+MAX_YAML_NODES = 100_000
+
+
+def umask() -> int:
+    """The process's umask (read without changing it for good)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _write_target(path: str | os.PathLike) -> Path:
+    """The regular file a write to ``path`` replaces (links followed); ExportError for a
+    folder, a device, a FIFO, a socket or a link to one of them."""
+    from .errors import ExportError
+
+    target = Path(path)
+    if target.name in ("", ".", ".."):
+        raise ExportError(f"{path}: not a file name")
+    if target.is_symlink():
+        target = Path(os.path.realpath(target))
+    try:
+        info = target.stat()
+    except FileNotFoundError:
+        return target
+    except OSError as exc:
+        raise ExportError(f"{target}: cannot write here ({exc.strerror or exc})") from None
+    if stat.S_ISDIR(info.st_mode):
+        raise ExportError(f"{target} is a folder; give a file name")
+    if not stat.S_ISREG(info.st_mode):
+        raise ExportError(f"{target} is not a regular file (a device, FIFO or socket); "
+                          "refusing to replace it")
+    return target
+
 
 @contextlib.contextmanager
 def atomic_open(path: str | os.PathLike, mode: str = "wb", **kwargs) -> Iterator[IO]:
-    """Open a temporary file for writing that replaces ``path`` only if the block succeeds."""
+    """Open a temporary file for writing that replaces ``path`` only if the block succeeds
+    (see the module notes for links, modes and what is refused)."""
+    from .errors import ExportError
+
     if "r" in mode or "a" in mode or "+" in mode:
         raise ValueError(f"atomic_open is for writing only, got mode {mode!r}")
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+    target = _write_target(path)
     try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.",
+                                   suffix=".tmp")
+    except OSError as exc:
+        raise ExportError(f"cannot write {target}: {exc.strerror or exc}") from None
+    try:
+        old = target.stat().st_mode if target.exists() else None
+        os.fchmod(fd, stat.S_IMODE(old) if old is not None else 0o666 & ~umask())
         with os.fdopen(fd, mode, **kwargs) as f:
             yield f
             f.flush()
@@ -45,22 +100,83 @@ def atomic_write_text(path: str | os.PathLike, text: str, encoding: str = "utf-8
         f.write(text)
 
 
-def read_yaml(path: str | os.PathLike, what: str):
-    """Parse a YAML file with ``yaml.safe_load`` (no Python objects); any problem reading or
-    parsing it is a ConfigError naming the file and ``what`` it was meant to be."""
+def parse_yaml(text: str, source: str):
+    """The YAML ``text`` as plain Python values (``yaml.safe_load``), within the bounds of the
+    module notes; ConfigError naming ``source`` otherwise."""
     import yaml
 
     from .errors import ConfigError
 
+    if len(text) > MAX_YAML_BYTES:
+        raise ConfigError(f"{source}: {len(text):,} characters of YAML, more than the "
+                          f"{MAX_YAML_BYTES:,} a configuration may have")
+    loader = yaml.SafeLoader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        size = _expanded_size(node)
+        if size > MAX_YAML_NODES:
+            raise ConfigError(f"{source}: its aliases (*name) expand to more than "
+                              f"{MAX_YAML_NODES:,} values; write the values out")
+        return loader.construct_document(node)
+    except yaml.YAMLError as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ConfigError(f"{source}: not valid YAML ({first})") from None
+    finally:
+        loader.dispose()
+
+
+def _expanded_size(root) -> int:
+    """Nodes of the YAML graph ``root`` once every alias is expanded (a node reached twice
+    counts twice), or more than MAX_YAML_NODES as soon as that is certain; a recursive alias
+    counts as too many."""
+    sizes: dict[int, int] = {}
+    on_path: set[int] = set()
+    stack = [(root, False)]
+    while stack:
+        node, done = stack.pop()
+        key = id(node)
+        if done:
+            on_path.discard(key)
+            children = _children(node)
+            sizes[key] = min(MAX_YAML_NODES + 1, 1 + sum(sizes[id(c)] for c in children))
+            continue
+        if key in sizes:
+            continue
+        if key in on_path:
+            return MAX_YAML_NODES + 1
+        on_path.add(key)
+        stack.append((node, True))
+        stack.extend((c, False) for c in _children(node) if id(c) not in sizes)
+    return sizes[id(root)]
+
+
+def _children(node) -> list:
+    import yaml
+
+    if isinstance(node, yaml.SequenceNode):
+        return list(node.value)
+    if isinstance(node, yaml.MappingNode):
+        return [part for pair in node.value for part in pair]
+    return []
+
+
+def read_yaml(path: str | os.PathLike, what: str):
+    """Parse a YAML file with :func:`parse_yaml`; any problem reading or parsing it is a
+    ConfigError naming the file and ``what`` it was meant to be."""
+    from .errors import ConfigError
+
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        if not p.is_file():
+            raise ConfigError(f"{p}: {what} is not a file" if p.exists() else
+                              f"{p}: no such {what} file")
+        with open(p, "rb") as f:
+            raw = f.read(MAX_YAML_BYTES + 1)
+        text = raw.decode("utf-8")
     except UnicodeDecodeError:
         raise ConfigError(f"{p}: {what} is not UTF-8 text") from None
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read {what} ({exc.strerror or exc})") from None
-    try:
-        return yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ConfigError(f"{p}: not valid YAML ({first})") from None
+    return parse_yaml(text, str(p))

@@ -12,7 +12,8 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
-from ..errors import VerifyError
+from .._io import read_yaml
+from ..errors import ConfigError, VerifyError
 from .conv_project import verify_conv_project
 from .ert_project import verify_ert_project
 from .report import VerifyReport
@@ -45,19 +46,16 @@ def register_verifier(kind: str, check: Callable[..., VerifyReport]) -> None:
 def artifact_kind(path: str | os.PathLike) -> str:
     """The kind ``path`` records: its ``hwcodesign.yaml``'s ``kind`` for a folder, ``onnx``
     for a file; VerifyError for anything else."""
-    import yaml
-
     root = Path(path)
     if root.is_dir():
         config_path = root / "hwcodesign.yaml"
-        try:
-            config = yaml.safe_load(config_path.read_text(encoding="utf-8"))
-        except OSError:
+        if not config_path.is_file():
             raise VerifyError(f"{root} is not an exported HLS project (no readable "
-                              "hwcodesign.yaml)") from None
-        except (UnicodeDecodeError, yaml.YAMLError) as exc:
-            raise VerifyError(f"{config_path}: not valid YAML "
-                              f"({str(exc).splitlines()[0]})") from None
+                              "hwcodesign.yaml)")
+        try:
+            config = read_yaml(config_path, "project file")
+        except ConfigError as exc:
+            raise VerifyError(str(exc)) from None
         kind = config.get("kind") if isinstance(config, dict) else None
         if not isinstance(kind, str) or kind not in VERIFIERS or kind == "onnx":
             known = ", ".join(k for k in VERIFIERS if k != "onnx")

@@ -1,7 +1,11 @@
-"""Cost of quantization: NME of the float predictor vs the fixed-point one (the bit-exact
-emulator) on the 43 shared faces with dlib's 68-point model, per QuantSpec.
+"""Cost of quantization as fidelity to the float model: how far the fixed-point predictor (the
+bit-exact emulator) lands from the float one on the 43 shared faces with dlib's 68-point model,
+per QuantSpec: the mean and largest distance per landmark (px) and the same normalised by the
+float shape's outer-eye-corner distance (NME of fixed against float).
 
-NME is normalised by the outer-eye-corner distance; the ground truth is the XML's landmarks.
+This is not accuracy: the shared XML landmarks are dlib-68's own rounded output, so an NME
+against them would measure agreement with dlib.  An accuracy claim needs human-labelled faces,
+and none ship here.
 
     python benchmarks/quant_cost.py
 """
@@ -31,26 +35,25 @@ CONFIGS = [
 
 def main() -> None:
     model = load_dat(resolve_model("dlib-68"))
-    items, truth = shared_images()
-    float_pred = ShapePredictor(model).predict_many(items)
-    base = nme(float_pred, truth).mean()
-    print(f"float NME {base:.5f} on {len(truth)} faces")
-    print(f"{'leaf':>4} {'scale':>11} {'delta':>7} {'leaf MB':>7} {'NME':>8} {'rel':>7} "
-          f"{'|fixed-float| px':>16}")
+    items, _ = shared_images()
+    float_pred = ShapePredictor(model, backend="numpy").predict_many(items)
+    print(f"fidelity of the fixed-point dlib-68 to the float one on {len(float_pred)} faces "
+          "(not accuracy: the shared labels are dlib-68's own output)")
+    print(f"{'leaf':>4} {'scale':>11} {'delta':>7} {'leaf MB':>7} {'mean px':>8} {'max px':>7} "
+          f"{'NME vs float':>12}")
     for kw in CONFIGS:
         spec = QuantSpec(**kw)
         start = time.perf_counter()
         fixed = to_pixels(emulate(quantize_ert(model, spec), items), spec.out_frac)
-        err = nme(fixed, truth).mean()
         leaf_bits = sum(c.leaves.size * spec.leaf_bits + c.leaves[..., 0].size
                         * spec.leaf_exponent_bits for c in model.cascades)  # + per-leaf shifts
         leaf_mb = leaf_bits / 8 / 1e6
-        diff = np.abs(fixed - float_pred)
+        dist = np.linalg.norm(fixed - float_pred, axis=2)
         seconds = time.perf_counter() - start
         print(f"{spec.leaf_bits:4d} {spec.leaf_scale:>11} "
-              f"{spec.delta_bits:3d}/{spec.delta_frac:<3d} "
-              f"{leaf_mb:7.1f} {err:8.5f} {100 * (err / base - 1):+6.2f}% "
-              f"{diff.mean():7.4f} mean {diff.max():5.2f} max  ({seconds:.1f} s)")
+              f"{spec.delta_bits:3d}/{spec.delta_frac:<3d} {leaf_mb:7.1f} {dist.mean():8.4f} "
+              f"{dist.max():7.3f} {100 * nme(fixed, float_pred).mean():11.4f}%  "
+              f"({seconds:.1f} s)")
 
 
 if __name__ == "__main__":

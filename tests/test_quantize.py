@@ -1,5 +1,5 @@
-"""Fixed-point ERT: the spec, exact thresholds, the emulator against a literal reference and
-against the float predictor, its counters, and the measured cost of quantization."""
+"""Fixed-point ERT: the spec, exact thresholds, the emulator against a literal reference, its
+counters, and the measured cost of quantization (fidelity to the float model)."""
 
 import numpy as np
 import pytest
@@ -206,30 +206,34 @@ def test_counters_count_what_the_kernel_does():
 
 @pytest.fixture(scope="module")
 def shared_68(dlib_faces, dlib_model_path):
+    """dlib-68, the 43 shared faces and the float predictor's landmarks on them."""
     from hwcodesign.data import group_by_image, load_gray, load_imglab
 
     model = load_dat(dlib_model_path("shape_predictor_68_face_landmarks.dat"))
-    items, truth = [], []
+    items = []
     for xml in ("training_with_face_landmarks.xml", "testing_with_face_landmarks.xml"):
         for path, group in group_by_image(load_imglab(dlib_faces / xml)):
             items.append((load_gray(path), [s.box for s in group]))
-            truth += [s.landmarks for s in group]
-    return model, items, np.stack(truth), ShapePredictor(model).predict_many(items)
+    return model, items, ShapePredictor(model, backend="numpy").predict_many(items)
 
 
-@pytest.mark.parametrize("kwargs,bound", [
-    # measured on the 43 shared faces: relative NME increase of the fixed-point predictor
-    (dict(), 0.01),                                              # measured +0.53 % (the goal)
-    (dict(leaf_bits=12), 0.05),                                  # measured +3.47 %
-    (dict(leaf_bits=16, leaf_scale="per_cascade"), 0.05),        # measured +3.72 %
-    (dict(leaf_bits=24, leaf_scale="per_cascade"), 0.006),       # measured +0.34 %
+@pytest.mark.parametrize("kwargs,px_bound,nme_bound", [
+    # measured on the 43 shared faces: mean |fixed - float| per landmark (px), and the same
+    # normalised by the float shape's outer-eye distance (nme of fixed against float)
+    (dict(), 0.0195, 0.000675),                                  # 0.01875 px, 0.000649
+    (dict(leaf_bits=12), 0.117, 0.00387),                        # 0.11255 px, 0.003719
+    (dict(leaf_bits=16, leaf_scale="per_cascade"), 0.110, 0.00378),  # 0.10589 px, 0.003635
+    (dict(leaf_bits=24, leaf_scale="per_cascade"), 0.0138, 0.000638),  # 0.01322 px, 0.000613
 ])
-def test_quantization_cost_on_the_68_point_model(shared_68, kwargs, bound):
+def test_quantization_cost_on_the_68_point_model(shared_68, kwargs, px_bound, nme_bound):
+    """The cost of quantization as what it is: fidelity of the fixed-point model to the float
+    one on dlib's 68-point model.  Not accuracy: the shared XML landmarks are dlib-68's own
+    rounded output, so an NME against them measures agreement with dlib; no human-labelled
+    faces ship with the tests."""
     from hwcodesign.ert.metrics import nme
 
-    model, items, truth, float_pred = shared_68
+    model, items, float_pred = shared_68
     spec = QuantSpec(**kwargs)
     fixed_pred = to_pixels(emulate(quantize_ert(model, spec), items), spec.out_frac)
-    base, fixed = nme(float_pred, truth).mean(), nme(fixed_pred, truth).mean()
-    assert fixed / base - 1 <= bound
-    assert np.abs(fixed_pred - float_pred).mean() < 0.15  # px, over all landmarks
+    assert np.linalg.norm(fixed_pred - float_pred, axis=2).mean() <= px_bound
+    assert nme(fixed_pred, float_pred).mean() <= nme_bound

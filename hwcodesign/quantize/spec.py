@@ -65,7 +65,8 @@ class QuantSpec(Config):
     take the 24-bit side, p and q the 18-bit one) and keep the sample positions as precise as
     dlib's float32 (a coarser shape_frac or delta_frac flips pixel reads that lie within a
     rounding error of a pixel boundary; ERT amplifies each flip).  16-bit leaves with per-leaf
-    shifts cost +0.5 % NME on dlib's 68-point model (``benchmarks/quant_cost.py``).
+    shifts keep dlib's 68-point model within 0.019 px (mean) of the float model on the shared
+    faces (fidelity, not accuracy: ``benchmarks/quant_cost.py``).
     """
 
     shape_bits: int = 32

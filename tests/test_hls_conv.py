@@ -216,6 +216,30 @@ def test_tampered_projects_fail_verify(tmp_path, capsys):
         verify_project(project)
 
 
+@needs_gxx
+def test_resources_and_mac_checks_fail(tmp_path, capsys):
+    """A layer whose response planes fill 572 BRAM18 fits the ZCU104 (624) but not the
+    Ultra96-V2 (432); a MAC budget one below T_vq fails, T_vq itself passes: exit 1 and the
+    FAIL rows, with csim and the formula still passing."""
+    layer = random_layer("vq", n=8, m=32, kernel=(3, 3), sub=4, k=256)
+    fixed = quantize_conv(layer, ConvQuantSpec())
+    project = export_verified_conv(fixed, tmp_path / "p", input_size=(32, 32),
+                                   tb_inputs=random_inputs(ConvQuantSpec(), (8, 32, 32), 1),
+                                   extra_config={"target": {"name": "zcu104"}})
+    macs = fixed.macs(32, 32)
+    assert main(["verify", str(project), "--mac-budget", str(macs)]) == 0
+    text = capsys.readouterr().out
+    assert "PASS  resources on zcu104" in text and "PASS  MACs = formula" in text, text
+    assert main(["verify", str(project), "--target", "ultra96v2", "--mac-budget",
+                 str(macs - 1)]) == 1
+    text = capsys.readouterr().out
+    assert re.search(r"FAIL  MACs +[\d,]+ per input, budget", text), text
+    assert re.search(r"FAIL  resources on ultra96v2 +bram18: needs \d+, ultra96v2 has 432",
+                     text), text
+    assert "PASS  csim vs emulator" in text and "PASS  MACs = formula" in text
+    assert "result: FAILED" in text
+
+
 def test_spec_yaml_and_validation(tmp_path):
     spec = ConvQuantSpec(acc_bits=20, acc_overflow="wrap", out_frac=4)
     spec.save(tmp_path / "q.yaml")

@@ -89,3 +89,31 @@ def test_export_refuses_gpu_targets_and_bad_specs(dlib_model_path, tmp_path, cap
     assert "leaf_bits must be an integer in [4, 24], got 99" in capsys.readouterr().err
     assert not (tmp_path / "p").exists()
     assert main(["verify", str(tmp_path), "--latency-budget-ms", "-3"]) == 2
+
+
+def test_resources_and_mac_checks_fail_on_a_small_board(tmp_path, capsys):
+    """Leaves in URAM fit the ZCU104 but not the Ultra96-V2 (no URAM); a MAC budget one below
+    the count fails, the count itself passes: exit 1 and the FAIL rows, the csim row still
+    passing."""
+    import re
+
+    from hwcodesign.ert import random_model, save_dat
+
+    model = tmp_path / "m.dat"
+    save_dat(random_model(2, n_landmarks=5, n_cascades=2, n_trees=6, depth=3, pool_size=20),
+             model)
+    out = tmp_path / "proj"
+    assert main(["export", "hls", str(model), "--target", "zcu104", "--out", str(out),
+                 "--leaf-storage", "uram"]) == 0
+    capsys.readouterr()
+    code, text = _verify(capsys, str(out))
+    assert code == 0 and "PASS  resources on zcu104" in text, text
+    macs = int(re.search(r"PASS  MACs +([\d,]+) per face", text).group(1).replace(",", ""))
+    code, text = _verify(capsys, str(out), "--mac-budget", str(macs))
+    assert code == 0, text
+    code, text = _verify(capsys, str(out), "--target", "ultra96v2", "--mac-budget",
+                         str(macs - 1))
+    assert code == 1 and "result: FAILED" in text
+    assert re.search(r"FAIL  MACs +[\d,]+ per face, budget", text), text
+    assert re.search(r"FAIL  resources on ultra96v2 +uram: needs \d+, ultra96v2 has 0", text)
+    assert "PASS  csim vs emulator" in text and "PASS  cost = counts" in text

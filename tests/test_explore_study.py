@@ -1,22 +1,27 @@
 """explore with real worker processes: two workers share one SQLite study, a worker killed
 with SIGKILL mid-trial leaves its trial failed and retried on --resume without losing any
 completed trial, the grid sampler covers its grid once, and export --from-study writes a
-project that verify passes."""
+project that verify passes.
+
+Where a test needs a worker at a given point (both workers inside a trial at once; a worker
+killed mid-trial) the worker is ``paused_worker.py``: it stops before its K-th evaluation and
+says so on stdout, and the test goes on from there: no sleep, no poll, no race."""
 
 from __future__ import annotations
 
 import json
 import os
+import select
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 import yaml
 
 from hwcodesign.cli import main
+from hwcodesign.verify.csim import BUILD_DIR
 
 
 def _write_space(path: Path, faces: Path, **extra) -> Path:
@@ -48,16 +53,57 @@ def _explore(*args) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=240)
 
 
+PAUSED_WORKER = Path(__file__).with_name("paused_worker.py")
+
+
+def _paused_worker(pause_at: int, out: Path, study: str, worker: int = 0,
+                   heartbeat: int = 5) -> subprocess.Popen:
+    """A worker process of the study in ``out`` that stops before its ``pause_at``-th
+    evaluation (``paused_worker.py``)."""
+    from hwcodesign.explore.study import default_storage_url
+
+    return subprocess.Popen([sys.executable, str(PAUSED_WORKER), str(pause_at), "--storage",
+                             default_storage_url(out), "--study", study, "--worker",
+                             str(worker), "--out", str(out), "--heartbeat", str(heartbeat),
+                             "--threads", "1"],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+
+def _wait_paused(proc: subprocess.Popen, pause_at: int, limit_s: float = 180) -> None:
+    """Block until ``proc`` says it paused (the limit only turns a hang into a failure)."""
+    ready, _, _ = select.select([proc.stdout], [], [], limit_s)
+    line = proc.stdout.readline() if ready else ""
+    if line.strip() != f"paused at {pause_at}":
+        proc.kill()
+        raise AssertionError(f"worker did not pause ({line!r}): {proc.stderr.read()[-2000:]}")
+
+
 @pytest.fixture(scope="module")
 def two_worker_study(tmp_path_factory, dlib_faces):
+    """A study of 8 trials run by two worker processes, each held inside its first trial until
+    the other is inside its own, so that both take part whatever their start-up times; then
+    ``explore --resume --workers 0`` writes the results."""
     root = tmp_path_factory.mktemp("explore2")
-    # trials of ~0.3 s, so that the second worker's start-up does not miss them all
-    space = _write_space(root / "space.yaml", dlib_faces,
-                         train={"cascade_depth": [4, 6], "num_trees_per_cascade_level": 20,
-                                "feature_pool_size": 60, "oversampling_amount": 6})
+    space = _write_space(root / "space.yaml", dlib_faces)
     out = root / "out"
-    run = _explore("--space", str(space), "--out", str(out), "--workers", "2",
-                   "--threads", "1")
+    made = _explore("--space", str(space), "--out", str(out), "--workers", "0")
+    assert made.returncode == 0, made.stderr
+    workers = [_paused_worker(1, out, "proc", worker=i) for i in range(2)]
+    try:
+        for proc in workers:
+            _wait_paused(proc, 1)
+        for proc in workers:                    # both are inside a trial: let them go
+            proc.stdin.write("go\n")
+            proc.stdin.flush()
+        for proc in workers:
+            _, err = proc.communicate(timeout=240)
+            assert proc.returncode == 0, err
+    finally:
+        for proc in workers:
+            if proc.poll() is None:
+                proc.kill()
+    run = _explore("--out", str(out), "--resume", "--study", "proc", "--workers", "0")
     assert run.returncode == 0, run.stderr
     return out, run
 
@@ -72,7 +118,13 @@ def test_two_workers_share_one_study(two_worker_study):
     assert all(t.user_attrs["result"]["metrics"]["counts_match"] for t in done)
     records = json.loads((out / "results" / "trials.json").read_text())["trials"]
     assert sorted(r["number"] for r in records) == sorted(t.number for t in trials)
-    assert all((out / "models" / f"trial_{t.number:05d}.dat").is_file() for t in done)
+    # a configuration sampled twice is trained once: the repeat points to the first's model
+    by_number = {t.number: t for t in done}
+    for t in done:
+        first = by_number[t.user_attrs.get("duplicate_of", t.number)]
+        assert t.user_attrs["result"]["model_file"] == os.fspath(
+            out / "models" / f"trial_{first.number:05d}.dat")
+        assert Path(t.user_attrs["result"]["model_file"]).is_file()
     assert f"{len(done)} completed" in run.stdout
 
 
@@ -110,59 +162,39 @@ def test_export_best_from_study_then_verify(two_worker_study, tmp_path, capsys):
     again = tmp_path / "again"
     assert main(["export", "study", str(out), "--trial", "best", "--out", str(again)]) == 0
     capsys.readouterr()
-    for path in proj.rglob("*"):
-        if path.is_file() and path.name not in ("hwcodesign.yaml", "explore_trial.json"):
+    exported = [p for p in proj.rglob("*") if p.is_file()
+                and p.relative_to(proj).parts[0] != BUILD_DIR]        # verify's build, above
+    assert len(exported) > 5
+    for path in exported:
+        if path.name not in ("hwcodesign.yaml", "explore_trial.json"):
             assert (again / path.relative_to(proj)).read_bytes() == path.read_bytes(), path
-    assert main(["export", "study", str(out), "--out", str(again), "--from-study",
-                 str(out)]) == 2
+    assert main(["export", "--from-study", str(out), "study", str(out), "--out",
+                 str(again)]) == 2
     assert "not both" in capsys.readouterr().err
-
-
-def _states(db: Path) -> list[tuple[int, str]]:
-    """(number, state) of every trial, read straight from the SQLite file (milliseconds, so a
-    short trial is not missed); [] while the study is being created."""
-    import sqlite3
-
-    try:
-        with sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=5) as con:
-            return con.execute("SELECT number, state FROM trials").fetchall()
-    except sqlite3.Error:
-        return []
+    with pytest.raises(SystemExit) as exc:      # after the kind, argparse refuses it
+        main(["export", "study", str(out), "--out", str(again), "--from-study", str(out)])
+    assert exc.value.code == 2 and "--from-study" in capsys.readouterr().err
 
 
 def test_kill9_mid_trial_then_resume_keeps_completed_trials(tmp_path, dlib_faces):
-    # trials of ~0.5 s; the grid makes every one different (none is a reused duplicate)
+    # the grid makes every trial different (none is a reused duplicate)
     space = _write_space(tmp_path / "space.yaml", dlib_faces, name="crash", trials=4,
-                         sampler="grid",
-                         train={"cascade_depth": 8, "num_trees_per_cascade_level": 80,
-                                "tree_depth": 4, "feature_pool_size": 100,
-                                "oversampling_amount": 10, "num_test_splits": 10},
-                         quant={"leaf_bits": [8, 12, 16]},
+                         sampler="grid", quant={"leaf_bits": [8, 12, 16]},
                          hls={"trees_in_parallel": [1, 2, 3], "leaf_storage": "bram"})
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "hwcodesign", "explore", "--quiet",
-                             "--space", str(space), "--out", str(out), "--workers", "1",
-                             "--threads", "1", "--heartbeat", "1"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            start_new_session=True)
-    killed = None
+    made = _explore("--space", str(space), "--out", str(out), "--workers", "0",
+                    "--heartbeat", "1")
+    assert made.returncode == 0, made.stderr
+    proc = _paused_worker(2, out, "crash", heartbeat=1)  # one trial done, the next running
     try:
-        deadline = time.time() + 150
-        while time.time() < deadline and killed is None and proc.poll() is None:
-            states = _states(out / "study.db")
-            running = [n for n, state in states if state == "RUNNING"]
-            if running and any(state == "COMPLETE" for _, state in states):
-                os.killpg(proc.pid, signal.SIGKILL)   # the explore process and its worker
-                killed = running[0]
-            time.sleep(0.01)
+        _wait_paused(proc, 2)
     finally:
-        if proc.poll() is None and killed is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait()
-    assert killed is not None, ("never saw a running trial after a completed one: "
-                                + proc.stderr.read().decode(errors="replace")[-2000:])
-    proc.stderr.close()
-    before = {t.number: t.values for t in _trials(out, "crash") if t.state.name == "COMPLETE"}
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+    trials = _trials(out, "crash")
+    (killed,) = [t.number for t in trials if t.state.name == "RUNNING"]
+    before = {t.number: t.values for t in trials if t.state.name == "COMPLETE"}
+    assert len(before) == 1
 
     run = _explore("--out", str(out), "--resume", "--study", "crash", "--heartbeat", "1",
                    "--workers", "1", "--threads", "1")
@@ -172,8 +204,8 @@ def test_kill9_mid_trial_then_resume_keeps_completed_trials(tmp_path, dlib_faces
     assert by_number[killed].state.name == "FAIL" and "error" not in by_number[killed].user_attrs
     retries = [t for t in after if t.system_attrs.get("failed_trial") == killed]
     assert len(retries) == 1 and retries[0].state.name == "COMPLETE"
-    # the retry keeps what the killed trial had chosen (all of it unless killed mid-sampling)
-    assert by_number[killed].params.items() <= retries[0].params.items()
+    # killed after sampling: the retry keeps every parameter the killed trial had chosen
+    assert by_number[killed].params == retries[0].params
     for number, values in before.items():          # nothing completed was lost or redone
         assert by_number[number].state.name == "COMPLETE" and by_number[number].values == values
     assert sum(t.state.name == "COMPLETE" for t in after) == 4

@@ -354,8 +354,11 @@ class StagewiseCompressor:
                  "meta": json.dumps(meta)}
         buf = io.BytesIO()
         torch.save(state, buf)
-        atomic_write_bytes(self.checkpoint_dir / "checkpoint.pt", buf.getvalue())
+        # the report first: if the checkpoint's write then fails, a rerun resumes from the
+        # previous checkpoint, redoes the stage and rewrites both (the other order left
+        # report.json a stage behind for good)
         atomic_write_text(self.checkpoint_dir / "report.json", report.to_json())
+        atomic_write_bytes(self.checkpoint_dir / "checkpoint.pt", buf.getvalue())
 
     def _load(self) -> dict | None:
         if self.checkpoint_dir is None or not (self.checkpoint_dir / "checkpoint.pt").exists():

@@ -66,6 +66,7 @@ def export_trial(study_dir, which: str, out_dir, *, allow_outside: bool = False
     if space.kind == "cnn":
         return _export_cnn(record, space, Path(out_dir))
     from ..cost import load_target
+    from ..emit.hls_project import check_target, publish
     from ..pipeline import export_verified
     from .objectives import ERTEvaluator, build_fixed, hls_design
 
@@ -76,17 +77,33 @@ def export_trial(study_dir, which: str, out_dir, *, allow_outside: bool = False
     target = load_target(space.target)
     budgets = {b.metric: b.bound for b in space.budgets if b.metric in ("latency_ms", "macs")
                and b.op in ("<=", "<") and b.bound is not None}
-    path, est = export_verified(fixed, out_dir, target=target,
-                                design=hls_design(record["params"]),
-                                name=f"{space.name}_trial{record['number']}", budgets=budgets)
-    atomic_write_text(Path(path) / "explore_trial.json", json.dumps(
-        {"study_dir": os.fspath(study_dir.resolve()), "trial": record["number"],
-         "chosen_as": which, "params": record["params"], "metrics": record["metrics"]},
-        indent=1, default=str) + "\n")
+    path = Path(out_dir)
+    if path.name in ("", ".", ".."):
+        raise ConfigError(f"export: --out {str(out_dir)!r} must name a folder")
+    path = path.parent.resolve() / path.name
+    check_target(path)  # refuse a folder that is not an export before any work
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # the project and its explore_trial.json replace the previous export together: both are
+    # written beside it, then published at once (a failure leaves the previous one whole)
+    staging = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}."))
+    try:
+        staged, est = export_verified(fixed, staging / "project", target=target,
+                                      design=hls_design(record["params"]),
+                                      name=f"{space.name}_trial{record['number']}",
+                                      budgets=budgets)
+        files = {p.relative_to(staged).as_posix(): p.read_bytes()
+                 for p in sorted(staged.rglob("*")) if p.is_file()}
+        files["explore_trial.json"] = json.dumps(
+            {"study_dir": os.fspath(study_dir.resolve()), "trial": record["number"],
+             "chosen_as": which, "params": record["params"], "metrics": record["metrics"]},
+            indent=1, default=str) + "\n"
+        publish(path, files)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
     summary = (est.format_table() + f"\ntrial {record['number']} "
                f"(nme_fixed {record['metrics'].get('nme_fixed', float('nan')):.4f}) -> HLS "
                f"project {path}  (hwcodesign verify {path})")
-    return Path(path), summary
+    return path, summary
 
 
 def _export_cnn(record: dict, space, out: Path) -> tuple[Path, str]:

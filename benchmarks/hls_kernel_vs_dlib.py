@@ -12,16 +12,23 @@ Goals: kernel <= 0.25 x dlib per face; emulator >= 300 faces/s on the 68-point m
     python benchmarks/hls_kernel_vs_dlib.py [--repeats 20] [--trees-in-parallel 1 8] [--native]
 
 --native adds -O2 -march=native and -O3 -march=native builds (with 512-bit vectors on x86-64).
+The peer is the installed dlib (the dlib-bin wheel, built by its packager for any CPU of its
+kind); every "meets" line names the kernel build and the peer it compares, the default build
+(leaves in DDR, trees_in_parallel=1, -O2, as ``export hls`` writes it) first, then the
+fastest of the builds timed.  The emulator runs with numpy's BLAS pinned to
+``--blas-threads`` threads (threadpoolctl; default 1), which the output says.
 """
 
 import argparse
 import platform
 import tempfile
 import time
+from importlib import metadata
 from pathlib import Path
 
 import numpy as np
 from _common import best_of, require_dlib, shared_images
+from threadpoolctl import threadpool_info, threadpool_limits
 
 from hwcodesign.emit import export_hls
 from hwcodesign.ert import load_dat
@@ -32,6 +39,7 @@ from hwcodesign.verify.csim import KernelLibrary
 from hwcodesign.verify.ert_emulator import emulate
 
 KERNEL_GOAL, EMU_GOALS = 0.25, {"dlib-68": 300.0, "random 68x10x100x4x400": 5000.0}
+DEFAULT_BUILD = ("ddr", 1, ("-O2",))  # what export hls writes and verify compiles
 # --native's fastest build: on x86-64, 512-bit vectors for the 136-wide leaf-row adds (GCC
 # otherwise prefers 256-bit ones even where AVX-512 is there)
 NATIVE_O3 = ("-O3", "-march=native") + (
@@ -45,6 +53,38 @@ def emulator_rate(fixed, items, batch: int, repeats: int) -> float:
     return batch / best_of(lambda: emulate(fixed, chosen), repeats)
 
 
+def peer_name(dlib) -> str:
+    """The installed dlib, as the benchmark's peer: version, wheel and its SIMD build."""
+    try:
+        wheel = f"dlib-bin {metadata.version('dlib-bin')} wheel"
+    except metadata.PackageNotFoundError:
+        wheel = "dlib (not the dlib-bin wheel)"
+    simd = [name for name, flag in (("AVX", "USE_AVX_INSTRUCTIONS"),
+                                    ("NEON", "USE_NEON_INSTRUCTIONS"))
+            if getattr(dlib, flag, False)]
+    return (f"dlib {dlib.__version__} shape_predictor ({wheel}, built by its packager"
+            f"{' with ' + '/'.join(simd) if simd else ''})")
+
+
+def build_label(storage: str, factor: int, flags) -> str:
+    """How a kernel build is named in the output: leaf storage, lanes, compiler flags."""
+    return f"{storage}, trees_in_parallel={factor}, {' '.join(flags)}"
+
+
+def verdict(ratio: float) -> str:
+    """Whether a kernel / dlib time ratio meets the goal, in words."""
+    return ("meets" if ratio <= KERNEL_GOAL else f"misses (by {ratio / KERNEL_GOAL:.1f}x)") + \
+        f" the goal of <= {KERNEL_GOAL} x dlib"
+
+
+def blas_summary() -> str:
+    """numpy's BLAS libraries and their thread counts, as threadpoolctl sees them now."""
+    libs = [f"{i.get('internal_api')} {i.get('version') or ''}".strip()
+            + f": {i.get('num_threads')} thread(s)"
+            for i in threadpool_info() if i.get("user_api") == "blas"]
+    return "; ".join(libs) or "no BLAS library found"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", default="dlib-68")
@@ -55,6 +95,8 @@ def main() -> None:
     parser.add_argument("--bram", action="store_true",
                         help="also time leaf_storage='bram' (a ~100 MB header for 68 points)")
     parser.add_argument("--emulator-batch", type=int, default=256)
+    parser.add_argument("--blas-threads", type=int, default=1,
+                        help="numpy BLAS threads for the emulator (threadpoolctl; default 1)")
     args = parser.parse_args()
     dlib = require_dlib()
 
@@ -74,14 +116,16 @@ def main() -> None:
           f"{model.cascades[0].n_trees} trees of depth {model.cascades[0].depth}; "
           f"{n_faces} shared faces; default QuantSpec")
     t_dlib = time_dlib()
-    print(f"dlib.shape_predictor: {t_dlib * 1e6:9.1f} us/face")
+    peer = peer_name(dlib)
+    print(f"peer: {peer}: {t_dlib * 1e6:9.1f} us/face")
     print(f"{'kernel build':44s} {'us/face':>9s} {'x dlib':>7s}  bit-exact")
     flag_sets = [("-O2",)] + ([("-O2", "-march=native"), NATIVE_O3] if args.native else [])
     storages = ["ddr"] + (["bram"] if args.bram else [])
-    results = []
+    factors = [1] + [f for f in args.trees_in_parallel if f != 1]  # the default build first
+    results = {}
     with tempfile.TemporaryDirectory(prefix="hwc_bench_") as tmp:
         for storage in storages:
-            for factor in args.trees_in_parallel:
+            for factor in factors:
                 project = export_hls(fixed, Path(tmp) / f"{storage}_{factor}", name="dlib68",
                                      leaf_storage=storage, trees_in_parallel=factor,
                                      tb_faces=items, expected=expected)
@@ -89,32 +133,38 @@ def main() -> None:
                     lib = KernelLibrary(project, opt_flags=flags)
                     exact = np.array_equal(lib.predict_many(items), expected)
                     t = best_of(lambda: lib.predict_many(items), args.repeats) / n_faces
-                    label = f"{storage}, trees_in_parallel={factor}, {' '.join(flags)}"
-                    results.append((label, t, exact))
-                    print(f"{label:44s} {t * 1e6:9.1f} {t / t_dlib:7.3f}  "
-                          f"{'yes' if exact else 'NO'}")
+                    results[(storage, factor, flags)] = (t, exact)
+                    print(f"{build_label(storage, factor, flags):44s} {t * 1e6:9.1f} "
+                          f"{t / t_dlib:7.3f}  {'yes' if exact else 'NO'}")
     t_dlib2 = time_dlib()
     if abs(t_dlib2 - t_dlib) > 0.1 * t_dlib:
         print(f"(dlib re-timed at the end: {t_dlib2 * 1e6:.1f} us/face; the machine is noisy)")
-    best_label, best_t, _ = min(results, key=lambda r: r[1])
-    ratio = best_t / min(t_dlib, t_dlib2)
-    verdict = "meets" if ratio <= KERNEL_GOAL else f"misses (by {ratio / KERNEL_GOAL:.1f}x)"
-    print(f"best kernel: {best_label}: {best_t * 1e6:.1f} us/face = {ratio:.3f} x dlib; "
-          f"{verdict} the goal of <= {KERNEL_GOAL} x dlib")
+    t_peer = min(t_dlib, t_dlib2)
+    print(f"ratios against the peer's better timing ({t_peer * 1e6:.1f} us/face): {peer}")
+    t_default, _ = results[DEFAULT_BUILD]
+    print(f"default build ({build_label(*DEFAULT_BUILD)}): {t_default * 1e6:.1f} us/face = "
+          f"{t_default / t_peer:.3f} x dlib; {verdict(t_default / t_peer)}")
+    best_key = min(results, key=lambda k: results[k][0])
+    best_t, _ = results[best_key]
+    print(f"fastest of the {len(results)} builds timed ({build_label(*best_key)}): "
+          f"{best_t * 1e6:.1f} us/face = {best_t / t_peer:.3f} x dlib; "
+          f"{verdict(best_t / t_peer)}")
 
-    print("\nemulator (numpy, batched) faces/s:")
     rand = quantize_ert(random_model(0, n_landmarks=68, n_cascades=10, n_trees=100, depth=4,
                                      pool_size=400))
-    for label, f in ((args.model, fixed), ("random 68x10x100x4x400", rand)):
-        t0 = time.perf_counter()
-        rate = emulator_rate(f, items, args.emulator_batch, max(3, args.repeats // 4))
-        goal = EMU_GOALS.get(label)
-        note = ""
-        if goal:
-            note = ("meets" if rate >= goal else f"BELOW by {(1 - rate / goal) * 100:.0f}% "
-                    f"({goal / rate:.1f}x short of)") + f" the goal of {goal:g}"
-        print(f"  {label:26s} {rate:9.0f} faces/s (batch {args.emulator_batch}; "
-              f"{time.perf_counter() - t0:.1f} s)  {note}")
+    with threadpool_limits(limits=args.blas_threads, user_api="blas"):
+        print(f"\nemulator (numpy, batched) faces/s, BLAS pinned to {args.blas_threads} "
+              f"thread(s) with threadpoolctl ({blas_summary()}):")
+        for label, f in ((args.model, fixed), ("random 68x10x100x4x400", rand)):
+            t0 = time.perf_counter()
+            rate = emulator_rate(f, items, args.emulator_batch, max(3, args.repeats // 4))
+            goal = EMU_GOALS.get(label)
+            note = ""
+            if goal:
+                note = ("meets" if rate >= goal else f"BELOW by {(1 - rate / goal) * 100:.0f}% "
+                        f"({goal / rate:.1f}x short of)") + f" the goal of {goal:g}"
+            print(f"  {label:26s} {rate:9.0f} faces/s (batch {args.emulator_batch}; "
+                  f"{time.perf_counter() - t0:.1f} s)  {note}")
 
 
 if __name__ == "__main__":

@@ -109,12 +109,12 @@ def fail_write(monkeypatch):
 
 def snapshot(folder: Path, skip=()) -> dict:
     """Every file and folder under ``folder`` (hidden ones too): path -> bytes (None for a
-    folder); names in ``skip`` are left out."""
+    folder); paths through a name in ``skip`` are left out."""
     out = {}
     for p in sorted(folder.rglob("*")):
-        if p.name in skip:
-            continue
-        out[p.relative_to(folder).as_posix()] = None if p.is_dir() else p.read_bytes()
+        rel = p.relative_to(folder)
+        if not skip or not set(rel.parts) & set(skip):
+            out[rel.as_posix()] = None if p.is_dir() else p.read_bytes()
     return out
 
 
@@ -339,6 +339,7 @@ def test_a_failed_explore_start_keeps_the_space_file(tmp_path, fail_write, dlib_
         explore(space_from_mapping(_space(name=f"s{v}", data=data)), tmp_path, workers=0,
                 progress=False)
 
+    # the study database is SQLite's; results/ is written after space.yaml (tested above)
     check_failed_write(tmp_path, write, fail_write,
                        skip=("study.db", "study.db-wal", "study.db-shm", "results"))
 

@@ -18,6 +18,16 @@ from hwcodesign.errors import ConfigError
 STAGES = [["fire2.expand3x3"], ["fire3.expand1x1", "fire3.expand3x3"], ["fire4.expand3x3"]]
 
 
+@pytest.fixture(autouse=True, scope="module")
+def _one_torch_thread():
+    """One intra-op thread: the digits net's small layers only slow down with more on a shared
+    2-core machine (torch's threads spin while another process holds a core)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 @pytest.fixture(scope="module")
 def trained():
     model, acc = train_digits_net(epochs=10, seed=0)

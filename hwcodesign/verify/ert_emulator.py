@@ -3,10 +3,12 @@
 It computes exactly the integer arithmetic of :mod:`hwcodesign.quantize.fixed_ert` (the HLS
 kernel's), in numpy int64, and counts what the hardware does: multiplies, comparisons, leaf
 additions, image reads and bytes read from each memory, per cascade.  The counters increase with
-the operations the emulator actually performs (element counts of its array operations), so a
-test can hold them against the cost model's formulas.  Leaf codebooks (a cascade's
-``codebook``): VQ leaves are added as plain leaves (their codewords), DL leaves through the
-L-vector and the dictionary product (:func:`_dl_step`), with their own counters.
+the operations the emulator actually performs: each counter adds the element count of the
+array operation that did the work (:func:`_tally`), never a formula of the model's sizes, so
+that a test can hold them against the cost model's formulas and the kernel's own counters.
+Leaf codebooks (a cascade's ``codebook``): VQ leaves are added as plain leaves (their
+codewords), DL leaves through the L-vector and the dictionary product (:func:`_dl_step`), with
+their own counters.
 """
 
 from __future__ import annotations
@@ -50,6 +52,12 @@ class Counters:
     def per_face(self) -> dict:
         """Totals divided by the number of faces (exact: every face does the same work)."""
         return {k: v // max(1, self.faces) for k, v in self.total().items()}
+
+
+def _tally(count: dict, key: str, *arrays, per: int = 1) -> None:
+    """Add to ``count[key]`` the elements of the arrays an operation computed (times ``per``,
+    the work of each element: values added per chosen leaf, bytes per value read)."""
+    count[key] += per * sum(int(np.size(a)) for a in arrays)
 
 
 def emulate(fixed: FixedERT, images, boxes=None, counters: Counters | None = None) -> np.ndarray:
@@ -106,14 +114,16 @@ def _similarity(fixed: FixedERT, cur: np.ndarray, count: dict) -> tuple[np.ndarr
         return (np.full((faces, 1), 1 << spec.coef_frac, np.int64),
                 np.zeros((faces, 1), np.int64))
     fqx, fqy = fixed.fq[:, 0], fixed.fq[:, 1]
-    dot_p = cur[:, :, 0] @ fqx + cur[:, :, 1] @ fqy
-    dot_q = cur[:, :, 1] @ fqx - cur[:, :, 0] @ fqy
+    x, y = cur[:, :, 0], cur[:, :, 1]
+    dot_p = x @ fqx + y @ fqy
+    dot_q = y @ fqx - x @ fqy
+    _tally(count, "transform_macs", x, y, y, x)  # one MAC per element of each product
     shift, room = spec.shape_frac + spec.recip_frac - spec.coef_frac, 62 - fixed.recip_bits
     dp = sat(dot_p >> spec.mean_frac, room)
     dq = sat(dot_q >> spec.mean_frac, room)
     p = sat((dp * fixed.recip) >> shift, spec.coef_bits)[:, None]
     q = sat((dq * fixed.recip) >> shift, spec.coef_bits)[:, None]
-    count["transform_macs"] += faces * (4 * n + 2)
+    _tally(count, "transform_macs", p, q)  # the two products with the reciprocal
     return p, q
 
 
@@ -126,11 +136,13 @@ def _feature_pixels(fixed: FixedERT, cas, cur, p, q, faces: _Faces, count: dict)
     flat_shape = cur.reshape(faces.count, 2 * n)
     ax, ay = flat_shape[:, 2 * cas.anchor_idx], flat_shape[:, 2 * cas.anchor_idx + 1]
     ux = p * dx
-    ux -= q * dy
+    qdy = q * dy
+    ux -= qdy
     ux >>= k
     ux += ax
     uy = q * dx
-    uy += p * dy
+    pdy = p * dy
+    uy += pdy
     uy >>= k
     uy += ay
     px = faces.w * ux
@@ -139,16 +151,15 @@ def _feature_pixels(fixed: FixedERT, cas, cur, p, q, faces: _Faces, count: dict)
     py = faces.h * uy
     py += (faces.top << s) + half
     py >>= s
-    pool = cas.feature_pool_size
-    count["feature_macs"] += faces.count * pool * 6
+    # the 2x2 rotation's four products (ux, qdy, uy, pdy held them) and the two box scalings
+    _tally(count, "feature_macs", ux, qdy, uy, pdy, px, py)
     # 0 <= px < width as one unsigned compare (a negative px is >= 2^63 as uint64)
     inside = (px.view(np.uint64) < faces.width_u) & (py.view(np.uint64) < faces.height_u)
     feat = faces.pixels[np.where(inside, faces.base + py * faces.width + px,
                                  faces.zero)].astype(np.int16)
-    count["image_reads"] += feat.size
-    count["bytes_image"] += feat.size
-    count["bytes_pool"] += faces.count * pool * (index_byte_count(n)
-                                                  + 2 * byte_count(spec.delta_bits))
+    _tally(count, "image_reads", feat)
+    _tally(count, "bytes_image", feat)  # uint8 pixels
+    _tally(count, "bytes_pool", ax, per=index_byte_count(n) + 2 * byte_count(spec.delta_bits))
     return feat
 
 
@@ -165,8 +176,8 @@ def _walk(cas, feat: np.ndarray, spec, count: dict) -> np.ndarray:
         at = tree_base + node
         go_left = flat_feat[feat_row + i1[at]] - flat_feat[feat_row + i2[at]] > th[at]
         node = 2 * node + 2 - go_left
-        count["comparisons"] += go_left.size
-        count["bytes_splits"] += go_left.size * split_bytes
+        _tally(count, "comparisons", go_left)
+        _tally(count, "bytes_splits", go_left, per=split_bytes)
     return node - n_split
 
 
@@ -181,26 +192,21 @@ def _add_leaves(fixed: FixedERT, cas, cur: np.ndarray, leaf: np.ndarray, count: 
     flat_cur = cur.reshape(faces, 2 * n)
     code = cas.codebook
     if code is not None and code.method == "dl":
-        flat_cur = _dl_step(flat_cur, code, leaf, spec.shape_bits, spec.acc_overflow)
-        count["code_adds"] += faces * t * code.nonzeros
-        count["decode_macs"] += faces * 2 * n * code.size
-        count["leaf_adds"] += faces * 2 * n
-        count["bytes_leaves"] += faces * t * code.nonzeros * (
-            index_byte_count(code.size) + byte_count(spec.code_bits))
-        count["bytes_codebook"] += faces * 2 * n * code.size * byte_count(spec.atom_bits)
+        flat_cur = _dl_step(flat_cur, code, leaf, spec, count)
         return flat_cur.reshape(faces, n, 2)
     leaves = _leaf_matrix(cas)
     chosen = leaf + (np.arange(t) * (n_split + 1))
     flat_cur = _accumulate(flat_cur, leaves, chosen, cas.leaf_shift, spec.shape_bits,
                            spec.acc_overflow)
-    count["leaf_adds"] += faces * t * 2 * n
+    values = cas.leaves_q.shape[2]  # each chosen leaf adds its 2N values
+    _tally(count, "leaf_adds", chosen, per=values)
     if code is None:
-        count["bytes_leaves"] += faces * t * 2 * n * byte_count(spec.leaf_bits)
-        count["bytes_leaf_exps"] += faces * t * exp_bytes
+        _tally(count, "bytes_leaves", chosen, per=values * byte_count(spec.leaf_bits))
+        _tally(count, "bytes_leaf_exps", chosen, per=exp_bytes)
     else:  # VQ: the leaf's code, then its codeword (and the codeword's shift)
-        count["bytes_leaves"] += faces * t * index_byte_count(code.size)
-        count["bytes_codebook"] += faces * t * (
-            2 * n * byte_count(spec.codeword_bits) + exp_bytes)
+        _tally(count, "bytes_leaves", chosen, per=index_byte_count(code.size))
+        _tally(count, "bytes_codebook", chosen,
+               per=values * byte_count(spec.codeword_bits) + exp_bytes)
     return flat_cur.reshape(faces, n, 2)
 
 
@@ -265,24 +271,34 @@ def _accumulate(cur, leaves, chosen, shift, bits, overflow):
     return wrap(cur + total, bits) if overflow == "wrap" else sat(cur + total, bits)
 
 
-def _dl_step(cur, code, leaf, bits, overflow):
+def _dl_step(cur, code, leaf, spec, count):
     """cur (B, 2N) plus a DL cascade's increment for the reached leaves ``leaf`` (B, T): the
     L-vector of summed coefficients, the dictionary product, the rounding shift, the overflow
     rule once (step 3, DL, of the spec).
 
     The L-vector is a bincount with float64 weights, exact because every partial sum is an
     integer below ``code_bound`` < 2^(code_acc_bits - 1) <= 2^39; the product is int64 and
-    cannot overflow (quantizing checked atom_bits + code_acc_bits + log2 L <= 64)."""
+    cannot overflow (quantizing checked atom_bits + code_acc_bits + log2 L <= 64).  ``count``
+    takes the coefficients added, the product's MACs, the coordinates updated and the bytes
+    of the codes and atoms read."""
     faces, trees = leaf.shape
     t = np.arange(trees)
     idx, val = code.atom_idx[t, leaf], code.codes_q[t, leaf]          # (B, T, alpha)
+    _tally(count, "code_adds", val)
+    _tally(count, "bytes_leaves", val, per=index_byte_count(code.size)
+           + byte_count(spec.code_bits))
     flat = (np.arange(faces)[:, None, None] * code.size + idx).reshape(-1)
     lam = np.bincount(flat, weights=val.reshape(-1).astype(np.float64),
                       minlength=faces * code.size).astype(np.int64).reshape(faces, code.size)
     dot = lam @ code.atoms_q.T                                          # (B, 2N) int64
+    # each of the B x 2N dot products runs over the L atoms
+    _tally(count, "decode_macs", dot, per=code.size)
+    _tally(count, "bytes_codebook", dot, per=code.size * byte_count(spec.atom_bits))
     r = code.decode_shift
     step = (dot + (np.int64(1) << np.int64(r - 1) if r > 0 else 0)) >> np.int64(r)
-    return wrap(cur + step, bits) if overflow == "wrap" else sat(cur + step, bits)
+    _tally(count, "leaf_adds", step)  # one add into the shape per coordinate
+    bits = spec.shape_bits
+    return wrap(cur + step, bits) if spec.acc_overflow == "wrap" else sat(cur + step, bits)
 
 
 def to_pixels(landmarks_q: np.ndarray, out_frac: int) -> np.ndarray:

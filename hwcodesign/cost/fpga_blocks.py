@@ -72,3 +72,23 @@ def fpga_target(target) -> FPGATarget:
         raise ConfigError(f"target {t.name!r} is a {t.kind}; the HLS estimate needs an FPGA "
                           f"target (use roofline() for GPUs)")
     return t
+
+
+# ----------------------------------------------------------------------------------------
+# the shared-datapath ERT kernel's estimate (cost.ert_kernel); see ESTIMATOR.md
+
+#: BRAM18 aspect ratios with two read/write ports (true dual port, and single port): at most
+#: 18 bits wide; the 36-bit mode needs one read and one write port (ram_s2p, UG573).
+BRAM18_TDP_CONFIGS = BRAM18_CONFIGS[:-1]
+#: One loop entry and exit, and the start/done handshake of a module (an INLINE off call).
+CALL_OVERHEAD = 2
+
+
+def bram18_for_port(depth: int, width: int, port: str) -> int:
+    """BRAM18s of one bank: :func:`bram18_for` for a ram_s2p (one read, one write port: up to
+    36 bits wide), the 18-bit-wide aspect ratios for two read/write ports (ram_2p)."""
+    if port == "ram_s2p":
+        return bram18_for(depth, width)
+    if depth <= 0 or width <= 0:
+        return 0
+    return min(-(-width // w) * -(-depth // d) for w, d in BRAM18_TDP_CONFIGS)

@@ -58,8 +58,9 @@ class Field:
 class Memory:
     """One memory of the kernel: ``banks`` banks of ``depth`` elements, one per tree lane when
     ``per_lane``; ``copies`` replicate one bank (``replicated``; the model image holds it once).
-    ``storage`` is the BIND_STORAGE impl (bram, uram, lutram) or registers, ``port`` its type
-    (ram_1p, ram_2p)."""
+    ``storage`` is the BIND_STORAGE impl (bram, uram, lutram) or registers, ``port`` its type:
+    ram_s2p (one read and one write port: a COMMAND_LOAD writes, a prediction reads) or ram_2p
+    (two read ports: the lanes' pixel copies, a codebook copy shared by two lanes)."""
 
     name: str
     fields: tuple
@@ -67,7 +68,7 @@ class Memory:
     banks: int = 1
     copies: int = 1
     storage: str = "bram"
-    port: str = "ram_1p"
+    port: str = "ram_s2p"
     model: bool = True        # part of the model image (else working memory)
     per_lane: bool = False
     replicated: bool = False
@@ -199,8 +200,8 @@ def _memories(lay: KernelLayout) -> list[Memory]:
         mems.append(Memory("DICTIONARY", (Field("a", "atom_t"),),
                            c * lay.n_values * lay.atoms, storage=leaf_impl))
     mems += [
-        Memory("cur_x", (Field("v", "shape_t"),), n, port="ram_2p", model=False),
-        Memory("cur_y", (Field("v", "shape_t"),), n, port="ram_2p", model=False),
+        Memory("cur_x", (Field("v", "shape_t"),), n, model=False),
+        Memory("cur_y", (Field("v", "shape_t"),), n, model=False),
         Memory("pixel", (Field("v", "uint8_t"),), lay.pool, banks=lanes, port="ram_2p",
                model=False, per_lane=True),
         Memory("leaf_of", (Field("v", "leaf_idx_t"),), g, banks=lanes, model=False,

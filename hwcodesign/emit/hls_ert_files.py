@@ -4,7 +4,6 @@ source and the testbench."""
 
 from __future__ import annotations
 
-from ..bitwidth import container_bytes
 from . import ert_layout
 from .hls_ert_parts import (
     IMAGE_OUTSTANDING,
@@ -241,6 +240,14 @@ def testbench(e: ErtExport) -> str:
     })
 
 
-def leaf_value_bytes(e: ErtExport) -> int:
-    """Bytes of one leaf value on the leaves port."""
-    return container_bytes(e.spec.leaf_bits)
+
+
+def host_program(e: ErtExport) -> str:
+    """``host/<name>_host.cpp``: the XRT host program of the vitis flow."""
+    port = f"{T}/leaves_port"
+    return fill(f"{T}/host.cpp.tmpl", {
+        **e.common(), "banner": e.banner("//", f"{e.ident}_host.cpp: XRT host program"),
+        "n_values": e.layout.n_values, "layout_id": e.layout.layout_id,
+        "leaves_note": fill(f"{port}/host_note.inc.tmpl") if e.ddr else "",
+        "leaves_load": fill(f"{port}/host_load.tmpl") if e.ddr else "",
+        "leaves_arg": fill(f"{port}/host_arg.inc.tmpl") if e.ddr else ""})

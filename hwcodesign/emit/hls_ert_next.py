@@ -27,7 +27,7 @@ from ..errors import ConfigError, ExportError
 from ..quantize.fixed_ert import FixedERT
 from . import ert_layout
 from .hls_ert_docs import build_tcl, config_yaml, readme
-from .hls_ert_files import header, kernel, testbench
+from .hls_ert_files import header, host_program, kernel, testbench
 from .hls_ert_parts import (
     DDR_PORT_BITS,
     DEFAULT_STEPS,
@@ -114,6 +114,8 @@ def render_files(e: ErtExport, extra_config: dict | None) -> dict:
         "tb_data/faces.bin": write_faces(e.faces),
         "tb_data/expected.bin": write_landmarks(e.expected),
     }
+    if e.flow == "vitis":
+        files[f"host/{ident}_host.cpp"] = host_program(e)
     if e.ddr:
         files["tb_data/leaves.bin"] = ert_layout.rows_file(lay, e.fixed)
     files["build.tcl"] = build_tcl(e)
@@ -181,6 +183,16 @@ def _check_shifts(fixed: FixedERT) -> None:
                               "arithmetic shifts) need it in 0..63")
 
 
+def xrt_stub_binding(identifier: str, ddr: bool) -> str:
+    """The binding (``hls_kernels/ert_v2/xrt_stub_bind.cpp.tmpl``) of ``hls_kernels/xrt_stub``'s
+    kernel calls to the kernel ``identifier``, for running the generated host program on a CPU
+    (:func:`hwcodesign.verify.csim.run_host_program`)."""
+    ns = f"{identifier}_model"
+    return fill(f"{T}/xrt_stub_bind.cpp.tmpl", {
+        "name": identifier, "n_args": 11 if ddr else 10,
+        "leaves": fill(f"{T}/leaves_port/stub_arg.inc.tmpl", {"ns": ns}) if ddr else ""})
+
+
 def c_driver(identifier: str, ddr: bool, leaf_value_bytes: int = 2) -> str:
     """The C driver (``hls_kernels/ert_v2/capi.cpp.tmpl``) that
     :func:`hwcodesign.verify.csim.build_library` compiles beside the kernel of the export whose
@@ -198,4 +210,5 @@ def c_driver(identifier: str, ddr: bool, leaf_value_bytes: int = 2) -> str:
 
 
 __all__ = ["DEFAULT_STEPS", "FLOWS", "KERNEL_NAMES", "LEAF_STORAGES", "c_driver",
-           "codebook_method", "export_hls", "kernel_identifier", "leaf_kind", "render_files"]
+           "codebook_method", "export_hls", "kernel_identifier", "leaf_kind", "render_files",
+           "xrt_stub_binding"]

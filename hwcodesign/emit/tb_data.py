@@ -96,12 +96,27 @@ def read_leaves(path: str | os.PathLike) -> np.ndarray:
     return np.frombuffer(data, dtype=f"<i{size}", offset=16).astype(np.int64)
 
 
+#: the three faces of the bundled demo image (models/demo/faces.jpg, dlib's 2008_002506.jpg),
+#: (left, top, right, bottom) as dlib's testing.xml boxes them
+DEMO_FACES = ((329, 78, 437, 186), (224, 95, 314, 185), (125, 65, 214, 155))
+
+
+def demo_faces() -> list[tuple[np.ndarray, np.ndarray]]:
+    """The real faces of the bundled demo image: [(grey image, (3, 4) boxes)]."""
+    from ..data import load_gray
+    from ..resources import bundled
+
+    image = load_gray(bundled("models") / "demo" / "faces.jpg")
+    return [(image, np.array(DEMO_FACES, np.int64))]
+
+
 def default_tb_faces(seed: int = 2024) -> list[tuple[np.ndarray, np.ndarray]]:
-    """A small deterministic testbench set: random images with boxes inside, partly and wholly
+    """The default testbench: the real faces of the bundled demo image (:func:`demo_faces`),
+    then deterministic edge cases -- random images with boxes inside, partly and wholly
     outside the image, huge and degenerate, and 1x1 and 2x2 images."""
     rng = np.random.default_rng(seed)
     big = rng.integers(0, 256, (40, 56), dtype=np.uint8)
-    return [
+    return demo_faces() + [
         (big, np.array([[8, 6, 40, 34], [-12, -9, 20, 25], [30, 20, 75, 60],
                         [100, 90, 140, 150], [-3000, -2000, 4000, 5000]], np.int64)),
         (rng.integers(0, 256, (1, 1), dtype=np.uint8), np.array([[0, 0, 0, 0], [-1, -1, 1, 1]])),

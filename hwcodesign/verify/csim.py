@@ -262,15 +262,21 @@ def build_library(project_dir, *, build_dir=None, opt_flags=("-O2",), ap_types_i
     """Compile the kernel and the C driver ``hwc_predict`` into ``lib<name>.so`` (in
     ``build_dir``, default ``<project>/gpp_build``) and return its path.  ``opt_flags`` replace
     ``-O2`` (e.g. ``("-O3", "-march=native")``)."""
-    from ..emit.hls_ert import c_driver
-
     root, config = _project(project_dir)
     name = config["identifier"]
     out = Path(build_dir) if build_dir else root / BUILD_DIR
     out.mkdir(parents=True, exist_ok=True)
-    ddr = config.get("design", {}).get("leaf_storage") == "ddr"
+    design = config.get("design", {})
+    ddr = design.get("leaf_storage") == "ddr"
+    if config.get("kernel") == 2:
+        from ..emit.hls_ert_next import c_driver as driver_of
+
+        text = driver_of(name, ddr, design.get("leaf_value_bytes") or 2)
+    else:
+        from ..emit.hls_ert import c_driver
+
+        text = c_driver(name, ddr)
     driver = out / f"{name}_capi.cpp"
-    text = c_driver(name, ddr)
     if not driver.is_file() or driver.read_text() != text:
         driver.write_text(text)
     flags = [f for f in BASE_FLAGS if f != "-O2"] + list(opt_flags) + [
@@ -295,7 +301,9 @@ class KernelLibrary:
         self._lib.hwc_predict.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_int,
                                           ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p]
         self.n_landmarks = int(self._lib.hwc_n_landmarks())
-        if config.get("design", {}).get("leaf_storage") == "ddr":
+        if config.get("kernel") == 2:
+            self._load(config)
+        elif config.get("design", {}).get("leaf_storage") == "ddr":
             try:
                 table = np.ascontiguousarray(read_leaves(self.root / "tb_data" / "leaves.bin"))
             except (OSError, ExportError) as exc:
@@ -305,6 +313,44 @@ class KernelLibrary:
             if self._lib.hwc_set_leaves(table.ctypes.data, len(table)) != 0:
                 raise VerifyError(f"{self.root}: no memory for the DDR leaf table "
                                   f"({len(table)} values)")
+
+    def _load(self, config: dict) -> None:
+        """The model image into the kernel (COMMAND_LOAD) and, for 'ddr', its leaf rows."""
+        from ..emit.ert_layout import read_model_file, read_rows_file
+
+        data = self.root / "tb_data"
+        try:
+            _, words = read_model_file((data / "model.bin").read_bytes(), str(data / "model.bin"))
+            rows = None
+            if config.get("design", {}).get("leaf_storage") == "ddr":
+                rows = read_rows_file((data / "leaves.bin").read_bytes(),
+                                      str(data / "leaves.bin"))[2]
+        except (OSError, ExportError) as exc:
+            raise VerifyError(f"{self.root}: cannot load the model: {exc}") from None
+        self._words = np.ascontiguousarray(words)
+        self._lib.hwc_load.argtypes = [ctypes.c_void_p, ctypes.c_int64]
+        self._lib.hwc_load.restype = ctypes.c_int
+        if self._lib.hwc_load(self._words.ctypes.data, len(self._words)) != 0:
+            raise VerifyError(f"{self.root}: tb_data/model.bin does not fit this kernel")
+        if rows is not None:
+            table = np.ascontiguousarray(rows)
+            self._lib.hwc_set_leaves.argtypes = [ctypes.c_void_p, ctypes.c_int64]
+            self._lib.hwc_set_leaves.restype = ctypes.c_int
+            if self._lib.hwc_set_leaves(table.ctypes.data, len(table)) != 0:
+                raise VerifyError(f"{self.root}: no memory for the leaf rows ({len(table)} "
+                                  "values)")
+        self._lib.hwc_counters.argtypes = [ctypes.c_void_p]
+        self._lib.hwc_counters.restype = ctypes.c_int
+
+    def counters(self) -> dict:
+        """The kernel's operation counters since the last call (then reset), by the emulator's
+        keys (a shared-datapath kernel's C build only)."""
+        from .ert_emulator import CODEBOOK_KEYS, COUNTER_KEYS
+
+        values = np.zeros(14, np.uint64)
+        self._lib.hwc_counters(values.ctypes.data)
+        keys = COUNTER_KEYS + CODEBOOK_KEYS + ("output_macs",)
+        return {k: int(v) for k, v in zip(keys, values)}
 
     def predict(self, image: np.ndarray, boxes) -> np.ndarray:
         """(B, N, 2) int32 landmarks (Q out_frac) of the boxes in one uint8 grey image."""
@@ -324,3 +370,42 @@ class KernelLibrary:
         """Landmarks of [(image, boxes), ...], all faces in order."""
         parts = [self.predict(image, boxes) for image, boxes in items]
         return np.concatenate(parts) if parts else np.zeros((0, self.n_landmarks, 2), np.int32)
+
+
+# ---------------------------------------------------------------------------------------------
+# the XRT host program, on a CPU
+
+
+def run_host_program(project_dir, *, build_dir=None, timeout_s: float = 600.0,
+                     ap_types_include=None) -> subprocess.CompletedProcess:
+    """Compile the project's XRT host program (``host/<name>_host.cpp``, flow vitis) against
+    hwcodesign's stub of the XRT calls (``hls_kernels/xrt_stub``), with the kernel's C++ in
+    place of the FPGA, and run it on ``tb_data/``; the finished process (returncode 0: every
+    face bit-exact).  VerifyError when the project has no host program or it does not build."""
+    from ..emit.hls_ert_next import xrt_stub_binding
+    from ..resources import bundled
+
+    root, config = _project(project_dir)
+    name = config["identifier"]
+    host = root / "host" / f"{name}_host.cpp"
+    if not host.is_file():
+        raise VerifyError(f"{root} has no XRT host program (export it with flow 'vitis')")
+    out = Path(build_dir) if build_dir else root / BUILD_DIR
+    out.mkdir(parents=True, exist_ok=True)
+    ddr = config.get("design", {}).get("leaf_storage") == "ddr"
+    binding = out / f"{name}_xrt_stub.cpp"
+    text = xrt_stub_binding(name, ddr)
+    if not binding.is_file() or binding.read_text() != text:
+        binding.write_text(text)
+    flags = ["-std=c++17", "-O2", "-Wall", "-Wextra", "-Werror", "-Wno-unknown-pragmas",
+             "-I", str(bundled("hls_kernels") / "xrt_stub"), "-I", str(root / "firmware"),
+             *_include_flags(config, ap_types_include)]
+    exe = _compile([host, root / "firmware" / f"{name}.cpp", binding], out / f"{name}_host",
+                   flags, f"XRT host program of {root}")
+    xclbin = out / f"{name}.xclbin"
+    xclbin.write_bytes(b"")   # the stub needs a file; it reads nothing from it
+    try:
+        return subprocess.run([str(exe), str(xclbin), str(root / "tb_data")],
+                              capture_output=True, text=True, timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        raise VerifyError(f"the host program {exe} ran longer than {timeout_s:g} s") from None

@@ -1,15 +1,18 @@
 """A fixed corpus of generated artifacts (HLS projects of every ERT and conv variant, ERT ONNX
 files) and the SHA-256 of each of their files.
 
-``test_export_identity.py`` checks that the exporters still write, byte for byte, what they
-wrote at commit ``4c0c886`` (before the issue-12 restructuring moved the export flows, the C++
-strings and the config checks): a restructuring must not change a generated file.  The golden
-hashes in ``data/export_hashes.json`` were written by running this module at that commit::
+``test_export_identity.py`` guards against unintended changes of the generated files: it checks
+that the exporters still write, byte for byte, what the golden hashes in
+``data/export_hashes.json`` record.  Those were last written on purpose by the commit that
+brought in the shared-datapath ERT kernel of issue 13 (run-time-loaded model memories, one
+datapath for every cascade, DDR leaf rows in bursts, the XRT host program; its message says
+"export hashes regenerated"), by running this module::
 
     python tests/export_corpus.py --write tests/data/export_hashes.json
 
-A deliberate change of the generated files (a new kernel architecture) rewrites them the same
-way, in the commit that makes the change, saying so.
+Before that they held what the exporters wrote at commit ``4c0c886`` (the issue-12
+restructuring changed no generated file).  Any other deliberate change of the generated files
+rewrites them the same way, once, in the commit that makes the change, saying so here.
 """
 
 from __future__ import annotations

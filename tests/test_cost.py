@@ -211,6 +211,11 @@ def test_operation_counts_equal_the_emulator_counters():
 
 # ----------------------------------------------------------------------------- resources
 def test_memory_and_dsp_formulas_by_hand():
+    from hwcodesign.cost.fpga_blocks import bram18_for_port
+
+    # one read and one write port: up to 36 bits a BRAM18; two read ports: up to 18
+    assert bram18_for_port(512, 36, "ram_s2p") == 1 and bram18_for_port(512, 36, "ram_2p") == 2
+    assert bram18_for_port(1024, 18, "ram_2p") == 1
     assert bram18_for(512, 36) == 1 and bram18_for(513, 36) == 2
     assert bram18_for(1024, 18) == 1 and bram18_for(2048, 9) == 1
     assert bram18_for(2049, 8) == 2 and bram18_for(16384, 1) == 1
@@ -224,149 +229,145 @@ def test_memory_and_dsp_formulas_by_hand():
 
 
 def test_small_estimate_by_hand():
-    # N=2, one cascade T=4, d=2, P=10, default widths, one lane, leaves in BRAM, 300 MHz;
-    # the default design is the template's: sequential trees, V=1, image read from DDR
+    # N=2, one cascade T=4, d=2, P=10, default widths (16-bit leaves: V = 4 values a 72-bit
+    # word, W = 1 word a row), one lane, leaves in BRAM, 300 MHz: DDR latency 75 cycles, the
+    # image port 32 reads in flight (75 / 32 cycles a pixel); pipelined loops take
+    # (trips - 1) II + depth + 1 cycles
     e = estimate(ModelDims(2, [(4, 2, 10)]), None, HLSDesign(leaf_storage="bram"), "zcu104")
     assert e.leaf_storage == "bram" and e.clock_mhz == 300
-    lat_ddr = 75                                         # 250 ns at 300 MHz
-    assert e.cycles["init"] == 2 * 2 + 1
-    assert e.cycles["transform"] == 8 // 4 + 12
-    assert e.cycles["features"] == math.ceil(10 / (16 / lat_ddr)) + 20 + lat_ddr == 142
-    walk, add = 4 * (2 * 3 + 1), 4 * (4 + (1 + 1 + 1 + 1))
-    update = 2 * (4 + 1 + 1 + 1)                         # clear and add the 2N leaf sums
-    assert e.cycles["trees"] == walk + add + update == 74
-    assert e.cycles["output"] == 2 + 7
-    assert e.total_cycles == 5 + 14 + 142 + 74 + 9 == 244
-    assert math.isclose(e.latency_ms, 244 / 300e3)
-    assert math.isclose(e.faces_per_second, 300e6 / 244)
+    assert e.cycles["init"] == (2 - 1) + 2 + 1
+    assert e.cycles["similarity"] == ((2 - 1) + 7 + 1) + 6      # + dp, p: shift, multiply
+    assert e.cycles["features"] == math.ceil(10 * 75 / 32) + (2 + 12 + 6 + 1 + 75) + 1 == 121
+    assert e.cycles["walk"] == (4 - 1) * 2 + (2 * 3 + 1) + 1 == 14   # II = depth
+    assert e.cycles["leaves"] == 1 + ((4 - 1) + 4 + 1) == 9     # clear, then a word a cycle
+    assert e.cycles["update"] == (2 - 1) + 4 + 1
+    assert e.cycles["cascades"] == 1 + 5 * 2 + 15 + 121 + 14 + 9 + 6 == 176
+    assert e.cycles["output"] == (2 - 1) + 8 + 1 + 75
+    assert e.total_cycles == 4 + 176 + 85 + 2 == 267
+    assert math.isclose(e.kernel_ms, 267 / 300e3)
+    assert math.isclose(e.latency_ms, 267 / 300e3 + est_mod.CALL_US / 1e3)
     mem = {m["name"]: m for m in e.memories}
-    assert (mem["leaves"]["width_bits"], mem["leaves"]["depth"], mem["leaves"]["bram18"]) \
-        == (16, 4 * 4 * 4, 1)
-    assert (mem["splits"]["width_bits"], mem["splits"]["depth"], mem["splits"]["bram18"]) \
-        == (2 * 4 + 9, 12, 1)
-    assert (mem["pool"]["width_bits"], mem["pool"]["bram18"]) == (1 + 32, 1)
-    assert (mem["mean"]["width_bits"], mem["mean"]["bram18"]) == (64, 2 * 2)
-    assert mem["leaf_index"]["bram18"] == mem["features"]["bram18"] == 1
-    assert mem["shape"]["bram18"] == 1
-    assert e.resources["bram18"] == 10 and e.resources["uram"] == 0
-    assert e.resources_by_part["dsps"] == {"transform": 6 * 4, "features": 4 + 2 * 4 + 4,
-                                           "output": 2 * 4, "trees": 0}
-    assert e.resources["dsps"] == 48 and e.fits()
-
-    # the pipelined variant with the image on chip: V = 2N, II = max(d, 1) per tree
-    p = estimate(ModelDims(2, [(4, 2, 10)]), None,
-                 HLSDesign(leaf_storage="bram", tree_schedule="pipelined",
-                           image_storage="onchip"), "zcu104")
-    assert p.cycles["features"] == 10 + 20
-    assert p.cycles["trees"] == 4 * 2 + (2 * 3 + 1 + 1) + 2 * (1 + 1 + 1 + 1)
-    assert p.total_cycles == 5 + 14 + 30 + 24 + 9
-    mem = {m["name"]: m for m in p.memories}
-    assert (mem["leaves"]["width_bits"], mem["leaves"]["depth"], mem["leaves"]["bram18"]) \
-        == (64, 16, 2)
-    assert "shape" not in mem                    # 2N values a cycle: the shape is registers
+    assert (mem["LEAF"]["width_bits"], mem["LEAF"]["depth"]) == (4 * 16, 1 * 4 * 4 * 1)
+    assert (mem["SPLIT"]["width_bits"], mem["SPLIT"]["depth"]) == (2 * 8 + 16, 1 * 4 * 3)
+    assert all(m["storage"] in ("lutram", "registers") for m in e.memories)   # all small
+    assert e.resources["bram18"] == 0 and e.resources["uram"] == 0
+    # a bigger model: BRAM and URAM banks, priced by their port types
+    big = estimate(ModelDims(5, [(100, 4, 300)] * 3), None,
+                   {"leaf_storage": "uram", "trees_in_parallel": 4}, "zcu104")
+    mem = {m["name"]: m for m in big.memories}
+    rows = 3 * 25 * 16 * 3                               # C G 2^D W words a lane
+    assert (mem["LEAF"]["depth"], mem["LEAF"]["banks"], mem["LEAF"]["uram"]) == \
+        (rows, 4, 4 * uram_for(rows, 64))
+    assert mem["SPLIT"]["bram18"] == 4 * bram18_for(3 * 25 * 15, 2 * 16 + 16)
+    assert mem["pixel"]["storage"] == "lutram" and mem["sum"]["storage"] == "registers"
+    assert big.fits()
 
 
-def test_banks_and_datapaths():
+def test_lanes_and_one_shared_datapath():
     dims = ModelDims(2, [(8, 2, 10)])
     one = estimate(dims, None, {"leaf_storage": "bram"}, "zcu104")
     four = estimate(dims, None, {"leaf_storage": "bram", "trees_in_parallel": 4}, "zcu104")
-    m1 = {m["name"]: m for m in one.memories}
     m4 = {m["name"]: m for m in four.memories}
-    assert m4["leaves"]["banks"] == 4 and m4["leaves"]["depth"] == 2 * 4 * 4  # 2 trees a bank
-    assert m4["features"]["banks"] == 4 and m4["features"]["bram18"] == 4
-    assert m4["leaves"]["bram18"] == 4 > m1["leaves"]["bram18"] == 1
+    assert m4["LEAF"]["banks"] == 4 and m4["LEAF"]["depth"] == 2 * 4 * 1   # 2 trees a bank
+    assert m4["pixel"]["banks"] == 4 and four.structure.loop("WALK").trips == 2
+    assert four.cycles["walk"] < one.cycles["walk"] and four.cycles["leaves"] < \
+        one.cycles["leaves"]
     assert four.resources["luts"] > one.resources["luts"]
-    # one datapath per cascade (the template) or one shared by all
+    # every cascade runs through the one datapath: DSPs do not grow with the cascades
     three = ModelDims(2, [(8, 2, 10)] * 3)
-    own = estimate(three, None, {"leaf_storage": "bram"}, "zcu104")
-    shared = estimate(three, None, {"leaf_storage": "bram", "share_datapath": True}, "zcu104")
-    assert own.resources["dsps"] == 3 * (24 + 16) + 8 and shared.resources["dsps"] == 48
-    assert own.total_cycles == shared.total_cycles
+    shared = estimate(three, None, {"leaf_storage": "bram"}, "zcu104")
+    assert shared.resources["dsps"] == one.resources["dsps"]
+    assert shared.structure.instances["walk"] == 1
+    assert shared.total_cycles > 2.5 * (one.total_cycles - one.cycles["output"])
 
 
-# ----------------------------------------------------------------------------- estimate
-@pytest.mark.parametrize("schedule", ["sequential", "pipelined"])
-def test_more_trees_in_parallel_fewer_cycles_until_the_bound(schedule):
+def test_more_trees_in_parallel_fewer_cycles_until_the_bound():
     dims = ModelDims(5, [(64, 3, 100)] * 10)
     lanes = (1, 2, 4, 8, 16, 32, 64)
-    trees = [estimate(dims, None, {"leaf_storage": "bram", "trees_in_parallel": n,
-                                   "tree_schedule": schedule}, "zcu104").cycles["trees"]
-             for n in lanes]
-    assert all(a > b for a, b in zip(trees, trees[1:]))
-    assert trees[0] > 5 * trees[-1]
+    cycles = [estimate(dims, None, {"leaf_storage": "bram", "trees_in_parallel": n},
+                       "zcu104").cycles for n in lanes]
+    walk = [c["walk"] + c["leaves"] for c in cycles]
+    assert all(a > b for a, b in zip(walk, walk[1:]))
+    assert walk[0] > 5 * walk[-1]
     with pytest.raises(ConfigError, match=r"trees_in_parallel = 65 .*\[1, 64\]"):
         estimate(dims, None, {"trees_in_parallel": 65}, "zcu104")
 
 
-def test_ddr_bandwidth_bounds_the_lanes():
-    # pipelined walks with DDR leaves: once the transfer dominates, more lanes do not help
-    ddr = [estimate(DLIB68, None, {"leaf_storage": "ddr", "trees_in_parallel": n,
-                                   "tree_schedule": "pipelined"}, "zcu104") for n in (1, 8)]
+def test_ddr_leaves_are_port_bound_and_lanes_do_not_help_them():
+    # the leaves port brings one port word a cycle: a dlib-68 row of 136 16-bit values is
+    # 17 words of 128 bits, 7500 rows a face
+    ddr = [estimate(DLIB68, None, {"leaf_storage": "ddr", "trees_in_parallel": n}, "zcu104")
+           for n in (1, 8)]
     for e in ddr:
-        assert all(c["trees"] >= c["ddr_transfer"] > 0 for c in e.per_cascade)
-    assert abs(ddr[1].total_cycles - ddr[0].total_cycles) < 0.01 * ddr[0].total_cycles
-    # sequential: every group waits for its rows; the transfer is a floor
-    seq = [estimate(DLIB68, None, {"leaf_storage": "ddr", "trees_in_parallel": n}, "zcu104")
-           for n in (1, 8, 64)]
-    assert seq[0].total_cycles > seq[1].total_cycles > seq[2].total_cycles
-    assert all(c["trees"] >= c["ddr_transfer"] for c in seq[2].per_cascade)
+        assert e.cycles["ddr_transfer"] == 15 * 500 * 17
+        assert all(c["leaves"] >= c["ddr_transfer"] > 0 for c in e.per_cascade)
+        assert e.structure.loop("FETCH").ii == 17
+    assert ddr[0].cycles["leaves"] == ddr[1].cycles["leaves"]
+    assert ddr[1].cycles["walk"] < ddr[0].cycles["walk"]
+    # a wider port halves the words a row
+    wide = estimate(DLIB68, None, {"leaf_storage": "ddr", "ddr_port_bits": 256}, "alveo-u250")
+    assert wide.structure.capacity["WORDS_PER_ROW"] == 9
+    assert wide.cycles["ddr_transfer"] == 15 * 500 * 9
 
 
-@pytest.mark.parametrize("schedule", ["sequential", "pipelined"])
-def test_ddr_leaves_cost_more_cycles_than_on_chip(schedule):
-    wide = {"leaf_values_per_cycle": 136, "tree_schedule": schedule}
-    on_chip = estimate(DLIB68, None, dict(wide, leaf_storage="uram"), "alveo-u250")
-    ddr = estimate(DLIB68, None, dict(wide, leaf_storage="ddr"), "alveo-u250")
+def test_goals_dlib68_ddr_on_a_zcu104_and_dlib5_on_chip():
+    """Issue 13's goals, from the estimated structure of the emitted kernel."""
+    e = estimate(DLIB68, None, {"leaf_storage": "ddr", "trees_in_parallel": 4}, "zcu104")
+    assert e.latency_ms <= 1.5 and e.fits()                       # >= 650 faces/s
+    assert e.resources["dsps"] <= 608 / 10                        # one shared datapath
+    dlib5 = ModelDims(5, [(500, 4, 800)] * 15)
+    on_chip = estimate(dlib5, None, {"trees_in_parallel": 4}, "zcu104")
+    assert on_chip.leaf_storage == "uram" and on_chip.fits()
+    assert on_chip.load["ms"] > 0 and on_chip.structure.memory("LEAF").storage == "uram"
+
+
+def test_ddr_leaves_cost_more_cycles_than_on_chip():
+    # four lanes read four words a cycle on chip; the leaves port brings one word a cycle
+    # whatever the lanes
+    on_chip = estimate(DLIB68, None, {"leaf_storage": "uram", "trees_in_parallel": 4},
+                       "alveo-u250")
+    ddr = estimate(DLIB68, None, {"leaf_storage": "ddr", "trees_in_parallel": 4}, "alveo-u250")
     assert on_chip.leaf_storage == "uram" and on_chip.fits()
     assert on_chip.total_cycles < ddr.total_cycles
     assert ddr.ddr["bytes_per_face"] == operation_counts(68, DLIB68.cascades)["total"][
         "bytes_leaves"] == 15 * 500 * 136 * 2
     assert ddr.resources["uram"] == 0 and ddr.cycles["ddr_transfer"] > 0
-    if schedule == "pipelined":
-        serial = estimate(DLIB68, None, dict(wide, leaf_storage="ddr", ddr_overlap=False),
-                          "alveo-u250")
-        assert ddr.total_cycles < serial.total_cycles
 
 
 def test_dlib68_leaves_do_not_fit_zcu104_bram_but_fit_u250_uram_or_go_to_ddr():
     assert DLIB68.leaf_values() * 16 == 261_120_000          # 261 Mbit at 16-bit leaves
-    wide = HLSDesign(leaf_values_per_cycle=136)              # words of 2N leaf values
-    bram = estimate(DLIB68, Widths(leaf_bits=16), dict(wide.to_dict(), leaf_storage="bram"),
-                    "zcu104")
+    words = 15 * 500 * 16 * 34                               # four 16-bit values a word
+    bram = estimate(DLIB68, Widths(leaf_bits=16), {"leaf_storage": "bram"}, "zcu104")
     assert not bram.fits()
-    assert bram.resources_by_part["bram18"]["leaves"] == 15 * 968 == 14520
+    assert bram.resources_by_part["bram18"]["LEAF"] == bram18_for(words, 64)
     assert any(v.startswith("bram18: needs") and "zcu104 has 624" in v
                for v in bram.violations())
     assert bram.violations(max_utilization=0.8)[0].endswith("more than 80% of zcu104's 624")
-    assert estimate(DLIB68, None, wide, "zcu104").leaf_storage == "ddr"
-    u250 = estimate(DLIB68, None, wide, "alveo-u250")
-    assert u250.leaf_storage == "uram" and u250.fits()
-    assert u250.resources["uram"] == 15 * 62 == 930
-    # the template's 16-bit leaf words waste URAM: 3,990 would be needed, so auto goes to DDR
-    template = estimate(DLIB68, None, HLSDesign(), "alveo-u250")
-    assert template.leaf_storage == "ddr" and template.fits()
-    assert estimate(DLIB68, None, {"leaf_storage": "uram"}, "alveo-u250").resources["uram"] \
-        == 15 * 266
     assert estimate(DLIB68, None, None, "zcu104").leaf_storage == "ddr"
+    u250 = estimate(DLIB68, None, None, "alveo-u250")
+    assert u250.leaf_storage == "uram" and u250.fits()
+    assert u250.resources["uram"] == uram_for(words, 64) == 997
     # the same estimate checked against a smaller part
     assert not u250.fits("zcu104")
-    assert any(v.startswith("uram: needs 930") for v in u250.violations("zcu104"))
+    assert any(v.startswith("uram: needs 997") for v in u250.violations("zcu104"))
     # small models stay in BRAM under auto
     assert estimate(ModelDims(5, [(10, 3, 20)] * 3), None, None, "zcu104").leaf_storage \
         == "bram"
 
 
 def test_estimate_is_json_and_yaml_safe_and_prints_a_table():
-    e = estimate(DLIB68, None, {"trees_in_parallel": 4, "pixel_ports": 2}, "kv260")
+    e = estimate(DLIB68, None, {"trees_in_parallel": 4}, "kv260")
     d = e.to_dict()
     assert json.loads(json.dumps(d)) == d
     assert yaml.safe_load(yaml.safe_dump(d)) == d
-    assert d["leaf_storage"] == "ddr" and d["ddr"]["overlap"] is False
-    assert d["cycles"]["total"] == sum(d["cycles"][k] for k in ("init", "transform",
-                                                               "features", "trees", "output"))
-    assert d["fits"] == (not d["violations"])
+    assert d["leaf_storage"] == "ddr" and d["ddr"]["port_bits"] == 128
+    assert d["cycles"]["total"] == sum(d["cycles"][k] for k in ("init", "cascades", "output",
+                                                               "call"))
+    assert d["fits"] == (not d["violations"]) and d["calibrated"] is False
+    assert d["structure"]["instances"]["leaf_sums"] == 1
     table = e.format_table()
-    for word in ("kv260", "trees", "BRAM18", "URAM", "DSP48E2", "leaves", "fits:"):
+    for word in ("kv260", "leaves", "BRAM18", "URAM", "DSP48E2", "SPLIT", "fits:",
+                 "loading the model"):
         assert word in table
     assert isinstance(e, Estimate)
 
@@ -375,32 +376,39 @@ def test_clock_and_widths_and_model_inputs():
     from hwcodesign.ert import random_model
 
     model = random_model(0, n_landmarks=5, n_cascades=2, n_trees=6, depth=2, pool_size=30)
-    onchip = {"image_storage": "onchip"}   # DDR latency in cycles depends on the clock
-    a = estimate(model, None, dict(onchip, clock_mhz=150), "zcu104")
+    a = estimate(model, None, dict(clock_mhz=150), "zcu104")
     b = estimate({"n_landmarks": 5, "cascades": [[6, 2, 30], [6, 2, 30]]}, None,
-                 dict(onchip, clock_mhz=300), load_target("zcu104"))
-    assert a.total_cycles == b.total_cycles and math.isclose(a.latency_ms, 2 * b.latency_ms)
-    wide = estimate(model, Widths(shape_bits=48), None, "zcu104")
+                 dict(clock_mhz=300), load_target("zcu104"))
+    # the DDR latency in cycles follows the clock; the rest does not
+    lat_a, lat_b = (e.structure.ports[1].latency for e in (a, b))
+    assert (lat_a, lat_b) == (38, 75)   # 250 ns
+    assert a.total_cycles < b.total_cycles and a.latency_ms > b.latency_ms
+    wide = estimate(model, Widths(coef_bits=32), None, "zcu104")   # p * dx: 2 DSPs, not 1
     assert wide.resources["dsps"] > estimate(model, None, None, "zcu104").resources["dsps"]
-    ddr_image = estimate(model, None, None, "zcu104")
-    assert ddr_image.cycles["features"] > b.cycles["features"]
+    ap = estimate(model, None, {"ap_types": True, "leaf_storage": "bram"}, "zcu104")
+    c = estimate(model, None, {"leaf_storage": "bram"}, "zcu104")
+    assert ap.structure.memory("SPLIT").bits < c.structure.memory("SPLIT").bits   # exact widths
 
 
 @pytest.mark.parametrize("design, pattern", [
     ({"trees_in_parallel": 0}, r"trees_in_parallel must be an integer >= 1, got 0"),
     ({"trees_in_parallel": 2.0}, r"trees_in_parallel must be an integer >= 1, got 2.0"),
     ({"leaf_storage": "sram"}, r"leaf_storage must be one of bram, uram, ddr, auto"),
-    ({"tree_schedule": "fast"}, r"tree_schedule must be one of sequential, pipelined"),
-    ({"image_storage": "bram"}, r"image_storage must be one of ddr, onchip"),
-    ({"pixel_ports": 3}, r"pixel_ports must be one of 1, 2, got 3"),
-    ({"pixel_ports": True}, r"pixel_ports must be one of 1, 2, got True"),
     ({"clock_mhz": -5}, r"clock_mhz must be a number in \(0, 1000\]"),
     ({"clock_mhz": 1000.5}, r"clock_mhz must be a number in \(0, 1000\]"),
-    ({"ddr_share": 1.5}, r"ddr_share must be a number in \(0, 1\]"),
     ({"ddr_port_bits": 100}, r"ddr_port_bits must be one of 32, 64, 128, 256, 512"),
-    ({"share_datapath": "yes"}, r"share_datapath must be true or false"),
+    ({"ap_types": "yes"}, r"ap_types must be true or false"),
     ({"leaf_values_per_cycle": 5}, r"leaf_values_per_cycle = 5 is outside .*\[1, 4\]"),
+    ({"leaf_values_per_cycle": 2, "leaf_storage": "ddr"}, r"set by the leaves port"),
     ({"trees": 2}, r"unknown field 'trees'"),
+    ({"tree_schedule": "pipelined"}, r"tree_schedule is not a design choice of the emitted "
+                                     r"kernel \(the kernel has one schedule"),
+    ({"share_datapath": False}, r"share_datapath is not a design choice.*one shared datapath"),
+    ({"pixel_ports": 2}, r"pixel_ports is not a design choice"),
+    ({"image_storage": "onchip"}, r"image_storage is not a design choice"),
+    ({"transform_macs_per_cycle": 8}, r"transform_macs_per_cycle is not a design choice"),
+    ({"ddr_share": 0.5}, r"ddr_share is not a design choice.*DDR_SHARE"),
+    ({"ddr_overlap": True}, r"ddr_overlap is not a design choice"),
 ])
 def test_design_errors(design, pattern):
     with pytest.raises(ConfigError, match=pattern):

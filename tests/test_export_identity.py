@@ -1,6 +1,7 @@
-"""Generated artifacts are byte-identical to those of the exporters before the issue-12
-restructuring (commit 4c0c886): see ``export_corpus.py`` for the corpus and how the golden
-hashes were made."""
+"""Generated artifacts are byte-identical to the golden corpus: a guard against unintended
+changes of the generated files (HLS projects, ONNX files).  ``export_corpus.py`` names the
+corpus, how the golden hashes are made and the commit that last changed them on purpose (the
+shared-datapath ERT kernel of issue 13)."""
 
 from __future__ import annotations
 

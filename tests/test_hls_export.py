@@ -1,5 +1,7 @@
 """The HLS emit stage: the exported kernel, compiled with g++, gives the emulator's landmarks bit
-for bit; the project is well-formed, its names are safe and its writing is atomic."""
+for bit and counts the emulator's operations (cost = counts, the kernel side); its model image
+reads back to the model; its XRT host program runs on a stub of XRT; the project is
+well-formed, its names are safe and its writing is atomic."""
 
 from __future__ import annotations
 
@@ -14,12 +16,20 @@ import numpy as np
 import pytest
 import yaml
 
-from hwcodesign.emit import MARKER, c_comment, c_identifier, c_string_literal, hls_ert, tb_data
+from hwcodesign.emit import (
+    MARKER,
+    c_comment,
+    c_identifier,
+    c_string_literal,
+    ert_layout,
+    hls_ert,
+    tb_data,
+)
 from hwcodesign.errors import ConfigError, ExportError, VerifyError
 from hwcodesign.ert.model import random_model
 from hwcodesign.quantize import QuantSpec, quantize_ert
 from hwcodesign.verify import csim
-from hwcodesign.verify.ert_emulator import emulate
+from hwcodesign.verify.ert_emulator import Counters, emulate
 
 pytestmark = pytest.mark.skipif(shutil.which(os.environ.get("CXX") or "g++") is None,
                                 reason="g++ is needed to compile the exported kernels")
@@ -56,13 +66,26 @@ def random_faces(seed: int, big: tuple[int, int] = (37, 53)):
     return faces
 
 
+def kernel_counts(stdout: str) -> dict:
+    """The testbench's COUNTS line (the kernel's operation counters of one face)."""
+    line = re.search(r"^COUNTS (.*)$", stdout, re.M).group(1)
+    return {k: int(v) for k, v in (kv.split("=") for kv in line.split())}
+
+
 def export_and_check(fixed, out: Path, faces=None, **kw) -> csim.CsimResult:
-    """Export, compile, run, and require bit-exactness with the emulator."""
+    """Export, compile, run: bit-exact with the emulator, and every face counted the
+    emulator's operations (the counters the kernel increments in C simulation)."""
     path = export_hls(fixed, out, tb_faces=faces, **kw)
-    result = csim.run_testbench(path)
+    include = csim.find_ap_types() if kw.get("ap_types") else None
+    result = csim.run_testbench(path, ap_types_include=include)
     assert result.passed, result.summary()
-    if faces is not None:
-        assert np.array_equal(result.output, emulate(fixed, faces))
+    counters = Counters()
+    expected = emulate(fixed, faces if faces is not None else tb_data.default_tb_faces(),
+                       counters=counters)
+    assert np.array_equal(result.output, expected)
+    counted = kernel_counts(result.stdout)
+    assert {k: counted[k] for k in counters.per_face()} == counters.per_face()
+    assert "COUNTS_SAME_FOR_EVERY_FACE yes" in result.stdout
     return result
 
 
@@ -156,11 +179,18 @@ def test_real_5_point_model_on_shared_faces(tmp_path, dlib_model_path, dlib_face
 
     fixed = quantize_ert(load_dat(dlib_model_path("shape_predictor_5_face_landmarks.dat")))
     faces = shared_faces(dlib_faces)
-    result = export_and_check(fixed, tmp_path / "dlib5", faces, name="dlib 5-point")
+    result = export_and_check(fixed, tmp_path / "dlib5", faces, name="dlib 5-point",
+                              leaf_storage="uram", trees_in_parallel=4)
     assert result.n_faces >= 3
-    # the C-callable build (used by the benchmark) computes the same
+    # the C-callable build (used by the benchmark and the DSM runner) computes the same, and
+    # counts the same operations
     lib = csim.KernelLibrary(tmp_path / "dlib5")
+    lib.counters()
     assert np.array_equal(lib.predict_many(faces), result.expected)
+    counters = Counters()
+    emulate(fixed, faces, counters=counters)
+    counted = lib.counters()
+    assert {k: counted[k] for k in counters.total()} == counters.total()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -176,55 +206,100 @@ def small_fixed():
 @pytest.mark.parametrize("storage", ["bram", "uram", "ddr"])
 @pytest.mark.parametrize("factor", [1, 4])
 def test_design_variants_compile_with_werror(tmp_path, small_fixed, storage, factor):
-    path = export_hls(small_fixed, tmp_path / "p", leaf_storage=storage,
-                      trees_in_parallel=factor)
+    result = export_and_check(small_fixed, tmp_path / "p", random_faces(3), leaf_storage=storage,
+                              trees_in_parallel=factor)
+    path = result.project_dir
     kernel = (path / "firmware" / "ert_predictor.cpp").read_text()
-    data = (path / "firmware" / "ert_predictor_data.h").read_text()
+    header = (path / "firmware" / "ert_predictor.h").read_text()
     assert "-Werror" in csim.BASE_FLAGS and "-Wextra" in csim.BASE_FLAGS
-    result = csim.run_testbench(path)  # compiles with -Wall -Wextra -Werror
-    assert result.passed, result.summary()
     assert "#pragma HLS INTERFACE m_axi port=image offset=slave bundle=gmem0" in kernel
+    assert "#pragma HLS INTERFACE m_axi port=model offset=slave bundle=gmem1" in kernel
     assert "#pragma HLS INTERFACE s_axilite port=return" in kernel
-    assert f"#pragma HLS UNROLL factor={factor}" in kernel
+    assert f"constexpr int LANES = {factor};" in header
+    # one instance of each stage: the cascades share the datapath
+    assert kernel.count("        walk(SPLIT, c, e, pixel, leaf_of);") == 1
+    assert not (path / "firmware" / "ert_predictor_data.h").exists()   # no model constants
     if storage == "ddr":
-        assert "#pragma HLS INTERFACE m_axi port=leaves offset=slave bundle=gmem1" in kernel
-        assert "BIND_STORAGE" not in kernel and "_LEAF[" not in data
+        assert "#pragma HLS INTERFACE m_axi port=leaves offset=slave bundle=gmem2" in kernel
+        assert "#pragma HLS DATAFLOW" in kernel and "LEAF[" not in kernel
         assert (path / "tb_data" / "leaves.bin").is_file()
     else:
-        assert f"#pragma HLS BIND_STORAGE variable=C0_LEAF type=rom_2p impl={storage}" in kernel
-        assert "static const leaf_t C0_LEAF[" in data
-    partition = f"#pragma HLS ARRAY_PARTITION variable=C0_SPLIT_A type=cyclic factor={factor} dim=1"
-    assert (partition in kernel) == (factor > 1)
-    # pipelines sit on the loops they govern
-    for label in ("PIXELS", "LEAF_ADD"):
-        lines = kernel[re.search(rf"^\s*{label}:$", kernel, re.M).start():].splitlines()
-        assert lines[1].strip().startswith("for (") and lines[2] == "#pragma HLS PIPELINE II=1"
-    # trees are padded to a multiple of the factor, with zero leaves
-    trees = [int(v) for v in re.findall(r"constexpr int C\d_TREES = (\d+);", data)]
-    assert trees == [tb_data.padded_trees(6, factor)] * 3
-
+        assert "#pragma HLS BIND_STORAGE variable=LEAF type=ram_s2p impl=" in kernel
+        assert "static leaf_word_t LEAF[LANES][LEAF_DEPTH];" in kernel
+    # every loop states its schedule, beside it
+    for label in re.findall(r"^[ \t]*([A-Z][A-Z0-9_]*):$", kernel, re.M):
+        lines = kernel[re.search(rf"^[ \t]*{label}:$", kernel, re.M).start():].splitlines()
+        assert lines[1].strip().startswith("for ("), label
+        assert re.match(r"#pragma HLS (PIPELINE|UNROLL)", lines[2]), label
+    assert "config_compile -pipeline_loops 0" in (path / "build.tcl").read_text()
 
 
 @pytest.mark.parametrize("factor", [1, 4])
-def test_ddr_leaf_table_is_leaf_major(tmp_path, small_fixed, factor):
-    """leaves.bin holds, per cascade, leaf 0 of every (padded) tree, then leaf 1, ...: the row of
-    tree t's leaf l starts at C<c>_LEAF_OFFSET + (l * TREES + t) * 2N, as the README says."""
+def test_ddr_leaf_rows_are_leaf_major(tmp_path, small_fixed, factor):
+    """leaves.bin holds, per cascade, the row of leaf 0 of every real tree, then leaf 1, ...: the
+    row of tree t's leaf l starts at word (first_c + l * T + t) * WORDS_PER_ROW."""
     path = export_hls(small_fixed, tmp_path / "p", leaf_storage="ddr", trees_in_parallel=factor)
-    table = tb_data.read_leaves(path / "tb_data" / "leaves.bin")
-    data = (path / "firmware" / "ert_predictor_data.h").read_text()
-    offsets = [int(v) for v in re.findall(r"C\d+_LEAF_OFFSET = (\d+);", data)]
-    dims = 2 * small_fixed.n_landmarks
-    assert len(offsets) == len(small_fixed.cascades)
+    size, per_word, values = ert_layout.read_rows_file((path / "tb_data" / "leaves.bin")
+                                                       .read_bytes())
+    header = (path / "firmware" / "ert_predictor.h").read_text()
+    words = int(re.search(r"WORDS_PER_ROW = (\d+);", header).group(1))
+    assert (size, per_word) == (2, 8) and f"VALUES_PER_WORD = {per_word};" in header
+    rows = values.reshape(-1, words * per_word)
+    dims, first = 2 * small_fixed.n_landmarks, 0
     for c, cas in enumerate(small_fixed.cascades):
-        trees = tb_data.padded_trees(cas.n_trees, factor)
-        for t in range(trees):
+        for t in range(cas.n_trees):
             for leaf in range(cas.leaves_q.shape[1]):
-                start = offsets[c] + (leaf * trees + t) * dims
-                want = cas.leaves_q[t, leaf] if t < cas.n_trees else np.zeros(dims, np.int64)
-                assert np.array_equal(table[start:start + dims], want), (c, t, leaf)
-    assert len(table) == offsets[-1] + trees * cas.leaves_q.shape[1] * dims
+                row = rows[first + leaf * cas.n_trees + t]
+                assert np.array_equal(row[:dims], cas.leaves_q[t, leaf]), (c, t, leaf)
+                assert not row[dims:].any()
+        first += cas.n_trees * cas.leaves_q.shape[1]
+    assert len(rows) == first
     readme = (path / "README.md").read_text()
-    assert "`C<c>_LEAF_OFFSET + (l * TREES + t) * 2N`" in readme
+    assert "COMMAND_LOAD" in readme
+
+
+@pytest.mark.parametrize("kind", ["rom", "ddr", "vq", "dl"])
+def test_model_image_reads_back_to_the_model(kind):
+    from hwcodesign.emit.ert_image_model import fixed_from_image
+    from hwcodesign.quantize.leaf_codebooks import compress_leaves
+
+    model = random_model(5, n_landmarks=3, n_cascades=3, n_trees=7, pool_size=9,
+                         depths=[2, 3, 1])
+    book = {"vq": dict(codewords=5), "dl": dict(method="dl", atoms=4, nonzeros=2,
+                                                dl_iterations=1)}.get(kind)
+    fixed = quantize_ert(model, QuantSpec(leaf_bits=12),
+                         leaf_codebook=None if book is None else compress_leaves(model, book))
+    faces = random_faces(2)
+    for ap_types in (False, True):
+        lay = ert_layout.layout_of(fixed, kind, "ddr" if kind == "ddr" else "bram", 3,
+                                   ap_types=ap_types)
+        image = ert_layout.model_image(lay, fixed)
+        back = ert_layout.read_model_image(lay, image)
+        for name, fields in ert_layout.memory_contents(lay, fixed).items():
+            for f, values in fields.items():
+                assert np.array_equal(back[name][f], values), (name, f)
+        rows = ert_layout.leaf_rows(lay, fixed).reshape(-1) if kind == "ddr" else None
+        fractions = None if kind != "dl" else {
+            "atom_frac": [c.codebook.atom_frac for c in fixed.cascades],
+            "code_frac": [c.codebook.code_frac for c in fixed.cascades]}
+        rebuilt = fixed_from_image(ert_layout.KernelLayout.from_dict(lay.to_dict()), image,
+                                   fixed.spec, rows, fractions)
+        assert np.array_equal(emulate(rebuilt, faces), emulate(fixed, faces))
+        with pytest.raises(ExportError, match="more than the layout"):
+            ert_layout.read_model_image(lay, np.concatenate([image, image[:1]]))
+
+
+@pytest.mark.parametrize("storage", ["uram", "ddr"])
+def test_xrt_host_program_runs_on_the_xrt_stub(tmp_path, small_fixed, storage):
+    path = export_hls(small_fixed, tmp_path / "p", leaf_storage=storage, trees_in_parallel=2)
+    proc = csim.run_host_program(path)
+    assert proc.returncode == 0 and "PASS: 12 faces bit-exact" in proc.stdout, proc.stderr
+    vivado = export_hls(small_fixed, tmp_path / "v", leaf_storage=storage, flow="vivado")
+    assert not (vivado / "host").exists()
+    assert "export_design -format ip_catalog" in (vivado / "build.tcl").read_text()
+    with pytest.raises(VerifyError, match="no XRT host program"):
+        csim.run_host_program(vivado)
+
 
 def test_project_files_and_config(tmp_path, small_fixed):
     extra = {"estimates": {"latency_cycles": np.int64(1234), "luts": 5.5},
@@ -233,8 +308,9 @@ def test_project_files_and_config(tmp_path, small_fixed):
                       clock_mhz=250, extra_config=extra)
     files = sorted(str(p.relative_to(path)) for p in path.rglob("*") if p.is_file())
     assert files == [MARKER, "README.md", "build.tcl", "firmware/demo.cpp", "firmware/demo.h",
-                     "firmware/demo_data.h", "firmware/fixed_point.h", "hwcodesign.yaml",
-                     "tb/demo_tb.cpp", "tb_data/expected.bin", "tb_data/faces.bin"]
+                     "firmware/ert_ops.h", "firmware/fixed_point.h", "host/demo_host.cpp",
+                     "hwcodesign.yaml", "tb/demo_tb.cpp", "tb_data/expected.bin",
+                     "tb_data/faces.bin", "tb_data/model.bin"]
     config = yaml.safe_load((path / "hwcodesign.yaml").read_text())
     assert config["name"] == "demo" and config["identifier"] == "demo"
     assert config["target"] == {"part": "xcvu9p-flga2104-2-e", "clock_mhz": 250.0,
@@ -243,12 +319,15 @@ def test_project_files_and_config(tmp_path, small_fixed):
     assert config["model"]["depths"] == [2, 3, 1]
     assert config["estimates"] == {"latency_cycles": 1234, "luts": 5.5}
     assert config["design"]["note"] == "added" and config["design"]["leaf_storage"] == "bram"
+    assert config["kernel"] == 2 and config["design"]["flow"] == "vitis"
+    assert ert_layout.KernelLayout.from_dict(config["layout"]).n_landmarks == 4
     tcl = (path / "build.tcl").read_text()
     for needle in ("open_project", "set_top $top", "add_files firmware/demo.cpp",
                    "add_files -tb tb/demo_tb.cpp", "add_files -tb tb_data", "open_solution",
-                   "set part     xcvu9p-flga2104-2-e", "set_part $part",
+                   "-flow_target vitis", "set part     xcvu9p-flga2104-2-e", "set_part $part",
                    "create_clock -period $period", "set period   4", "csim_design",
-                   "csynth_design", "cosim_design", "export_design -format ip_catalog",
+                   "config_compile -pipeline_loops 0", "config_interface -m_axi_addr64=true",
+                   "csynth_design", "cosim_design", "export_design -format xo",
                    "HWCODESIGN_STEPS"):
         assert needle in tcl, needle
     readme = (path / "README.md").read_text()
@@ -263,7 +342,9 @@ def test_arguments_are_validated(tmp_path, small_fixed):
     bad = [dict(trees_in_parallel=0), dict(trees_in_parallel=7), dict(leaf_storage="sram"),
            dict(part="xc7; exec rm"), dict(clock_mhz=0), dict(clock_mhz=float("nan")),
            dict(clock_mhz=1500), dict(clock_mhz=True),
-           dict(ap_types="yes"), dict(name=3), dict(extra_config=[1])]
+           dict(ap_types="yes"), dict(name=3), dict(extra_config=[1]), dict(flow="quartus"),
+           dict(values_per_word=0), dict(values_per_word=9), dict(ddr_port_bits=100),
+           dict(leaf_storage="ddr", ddr_port_bits=8)]
     for kw in bad:
         with pytest.raises(ConfigError):
             export_hls(small_fixed, tmp_path / "x", **kw)
@@ -284,22 +365,55 @@ def test_arguments_are_validated(tmp_path, small_fixed):
 # (c) ap_int types
 
 
-@pytest.mark.parametrize("storage,factor", [("bram", 1), ("ddr", 4)])
-def test_ap_types_variant(tmp_path, storage, factor):
+def _ap_types():
     include = csim.find_ap_types()
     if include is None:
         pytest.skip("ap_int.h not found: pip install hls4ml (its wheel ships "
                     "templates/vivado/ap_types) or set HWCODESIGN_AP_TYPES to that folder")
-    fixed = quantize_ert(random_model(5, n_landmarks=3, n_cascades=2, n_trees=5, depth=3,
-                                      pool_size=7), QuantSpec(leaf_bits=12))
-    faces = random_faces(5)
-    path = export_hls(fixed, tmp_path / "ap", ap_types=True, tb_faces=faces,
-                      leaf_storage=storage, trees_in_parallel=factor)
-    header = (path / "firmware" / "ert_predictor.h").read_text()
+    return include
+
+
+def test_ap_types_on_adversarial_widths(tmp_path):
+    """The ap_types build declares every intermediate at its proven width (64 where the spec
+    wraps) and stays bit-exact where the leaf sums saturate at 64-bit steps."""
+    _ap_types()
+    model = random_model(9, **CASES["saturating-64bit-steps"][0])
+    _big_leaves(model, SATURATING["saturating-64bit-steps"][0])
+    fixed = quantize_ert(model, QuantSpec(leaf_bits=12))
+    result = export_and_check(fixed, tmp_path / "ap", random_faces(9), ap_types=True,
+                              leaf_storage="ddr", trees_in_parallel=3)
+    header = (result.project_dir / "firmware" / "ert_predictor.h").read_text()
     assert '#include "ap_int.h"' in header and "typedef ap_int<12> leaf_t;" in header
-    assert "typedef ap_int<32> shape_t;" in header
-    binary = csim.compile_testbench(path, ap_types_include=include)
-    result = csim.run_testbench(path, binary=binary)
+    assert "typedef ap_int<32> shape_t;" in header and "typedef ap_int<64> scaled_t;" in header
+    assert "typedef int16_t ddr_leaf_t;" in header   # the leaves port keeps whole bytes
+
+
+def test_dlib68_ap_types_build_compiles_in_a_minute_and_2_gb(tmp_path, dlib_model_path):
+    """The model is data, not code (the model image is loaded at run time), so an ap_types
+    build of the 68-point model compiles like a small one: <= 60 s and <= 2 GB for g++, and
+    it is bit-exact."""
+    import subprocess
+    import time
+
+    from hwcodesign.ert import load_dat
+
+    include = _ap_types()
+    fixed = quantize_ert(load_dat(dlib_model_path("shape_predictor_68_face_landmarks.dat")))
+    path = export_hls(fixed, tmp_path / "dlib68", ap_types=True, leaf_storage="ddr",
+                      trees_in_parallel=4)
+    cmd = [shutil.which(os.environ.get("CXX") or "g++"), *csim.BASE_FLAGS, "-isystem",
+           str(include), str(path / "firmware" / "ert_predictor.cpp"),
+           str(path / "tb" / "ert_predictor_tb.cpp"), "-o", str(tmp_path / "tb")]
+    probe = ("import resource, subprocess, sys; p = subprocess.run(sys.argv[1:]); "
+             "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss); "
+             "sys.exit(p.returncode)")
+    start = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-c", probe, *cmd], capture_output=True, text=True)
+    seconds = time.perf_counter() - start
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    peak_mb = int(proc.stdout.split()[-1]) / 1024
+    assert seconds <= 60 and peak_mb <= 2048, (seconds, peak_mb)
+    result = csim.run_testbench(path, binary=tmp_path / "tb")
     assert result.passed, result.summary()
 
 

@@ -36,7 +36,9 @@ def test_the_readme_lists_every_template_with_its_placeholders():
 
 def test_fragments_lose_their_final_newline_and_files_keep_it():
     assert fill("ert/leaves_port/tb_arg.inc.tmpl") == ", leaves.data()"
-    assert fill("ert/leaves/rom/template_params.inc.tmpl") == ""
+    assert fill("ert/partition.inc.tmpl", {"name": "X"}) == (
+        "\n#pragma HLS ARRAY_PARTITION variable=X type=complete dim=1")
     assert fill("conv/atom_responses_dl.tmpl").endswith(";\n")
-    with pytest.raises(ExportError, match="leaf_words"):
-        fill("ert/leaves_port/pragma.inc.tmpl", {})
+    assert fill("ert/update.tmpl").endswith("}\n")
+    with pytest.raises(ExportError, match="name"):
+        fill("ert/aggregate.inc.tmpl", {})

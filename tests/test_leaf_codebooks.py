@@ -348,8 +348,9 @@ def test_cost_model_counts_equal_the_emulator_counters(method):
         assert t["bytes_leaves"] == 2 * 60 * (1 + 2) and t["bytes_codebook"] == 2 * 60 * 2
     est = estimate(dims, Widths.of(fixed.spec), HLSDesign(), "zcu104")
     names = {m["name"] for m in est.memories}
-    assert "leaves" not in names and "leaf_codes" in names
-    assert ("codewords" in names) == (method == "vq") and ("atoms" in names) == (method == "dl")
+    assert "LEAF" not in names
+    assert ("CODE" in names and "CODEBOOK" in names) == (method == "vq")
+    assert ("DL_CODE" in names and "DICTIONARY" in names) == (method == "dl")
     assert ("decode" in est.resources_by_part["dsps"]) == (method == "dl")
 
 
@@ -368,23 +369,32 @@ def test_codebooks_shrink_the_leaf_memory_and_dl_the_tree_cycles():
         est[name] = estimate(ModelDims.of(fixed), Widths.of(fixed.spec),
                              HLSDesign(leaf_storage="bram"), "zcu104")
     bits = {k: sum(m["bits"] for m in e.memories
-                   if m["name"] in ("leaves", "leaf_exps", "leaf_codes", "codewords",
-                                    "codeword_exps", "atoms")) for k, e in est.items()}
+                   if m["name"] in ("LEAF", "LEAF_EXP", "CODE", "CODEBOOK", "CODEWORD_EXP",
+                                    "DL_CODE", "DICTIONARY")) for k, e in est.items()}
     assert bits["vq"] < bits["none"] / 5 and bits["dl"] < bits["none"] / 5
-    # plain and VQ add T * 2N leaf values a cascade; DL T * alpha codes and a 2N x L product
-    assert est["dl"].cycles["trees"] < est["none"].cycles["trees"] / 2
-    assert est["vq"].cycles["trees"] >= est["none"].cycles["trees"]
+    # plain and VQ add T * 2N leaf values a cascade, V = 4 a cycle (16-bit values in a 72-bit
+    # word); DL adds T trees' alpha codes a tree a cycle and then a 2N x L product
+    assert est["dl"].cycles["leaves"] < 0.7 * est["none"].cycles["leaves"]
+    assert est["vq"].cycles["leaves"] >= est["none"].cycles["leaves"]
 
 
 def _export_and_csim(fixed, out, faces, **kw):
-    from hwcodesign.emit import hls_ert
-    from hwcodesign.verify import csim, emulate
+    """Export, compile, run: bit-exact with the emulator, and the kernel's counters (its C
+    simulation's COUNTS line) equal the emulator's."""
+    from test_hls_export import kernel_counts
 
-    expected = emulate(fixed, faces)
+    from hwcodesign.emit import hls_ert
+    from hwcodesign.verify import Counters, csim, emulate
+
+    counters = Counters()
+    expected = emulate(fixed, faces, counters=counters)
     path = hls_ert.export_hls(fixed, out, tb_faces=faces, expected=expected, **kw)
-    result = csim.run_testbench(path)
+    include = csim.find_ap_types() if kw.get("ap_types") else None
+    result = csim.run_testbench(path, ap_types_include=include)
     assert result.passed, result.summary()
     assert np.array_equal(result.output, expected)
+    counted = kernel_counts(result.stdout)
+    assert {k: counted[k] for k in counters.per_face()} == counters.per_face()
     return result
 
 

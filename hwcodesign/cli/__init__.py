@@ -16,13 +16,14 @@ import sys
 
 from .. import __version__
 from ..errors import HwcodesignError
-from . import cnn, data, explore, export, landmarks, train, verify
+from . import calibrate, cnn, data, explore, export, landmarks, train, verify
 
 __all__ = ["COMMANDS", "build_parser", "exit_code", "main"]
 
 #: every command, in the order ``hwcodesign --help`` lists them
 COMMANDS = (landmarks.Info, landmarks.Predict, landmarks.Demo, landmarks.Test, train.Train,
-            export.Export, verify.Verify, cnn.Macs, cnn.Compress, explore.Explore, data.Data)
+            export.Export, verify.Verify, cnn.Macs, cnn.Compress, explore.Explore, data.Data,
+            calibrate.Calibrate)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -30,10 +30,12 @@ def _run_hls(args) -> int:
 
     target = fpga_target(args.target)
     design = HLSDesign(trees_in_parallel=args.trees_in_parallel,
-                       leaf_storage=args.leaf_storage, clock_mhz=args.clock_mhz)
+                       leaf_storage=args.leaf_storage, clock_mhz=args.clock_mhz,
+                       leaf_values_per_cycle=args.leaf_values_per_cycle,
+                       ddr_port_bits=args.ddr_port_bits, ap_types=args.ap_types)
     path, est = export_ert_project(args.model, args.out, target=target, design=design,
                                    quant=args.quant, name=args.name or Path(args.model).stem,
-                                   ap_types=args.ap_types, tb_xml=args.tb_data,
+                                   flow=args.flow, tb_xml=args.tb_data,
                                    allow_outside=args.allow_outside)
     print(est.format_table())
     print(f"HLS project -> {path}  (hwcodesign verify {path})")
@@ -147,7 +149,16 @@ def _add_hls(sub) -> None:
     p.add_argument("--trees-in-parallel", type=int, default=1, metavar="K")
     p.add_argument("--leaf-storage", choices=("auto", "bram", "uram", "ddr"), default="auto")
     p.add_argument("--clock-mhz", type=float, help="clock (default: the target's)")
-    p.add_argument("--ap-types", action="store_true", help="emit ap_int/ap_uint storage types")
+    p.add_argument("--ap-types", action="store_true", help="emit ap_int/ap_uint types at their "
+                   "widths (the build to synthesize; compiling it needs ap_int.h)")
+    p.add_argument("--flow", choices=("vitis", "vivado"), default="vitis",
+                   help="ERT kernel: vitis (an XRT kernel .xo and its host program; default) "
+                        "or vivado (an IP catalog core)")
+    p.add_argument("--ddr-port-bits", type=int, default=128, metavar="BITS",
+                   help="ERT kernel, leaves in DDR: width of the leaves port (32..512)")
+    p.add_argument("--leaf-values-per-cycle", type=int, metavar="V",
+                   help="ERT kernel, leaves on chip: leaf values of one leaf word (default: "
+                        "as many as a 72-bit URAM word holds)")
     p.add_argument("--tb-data", metavar="XML", help="imglab XML whose faces make the testbench "
                    "vectors (default: generated images)")
     p.add_argument("--allow-outside", action="store_true",

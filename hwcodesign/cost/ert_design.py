@@ -5,7 +5,7 @@ choices (:class:`HLSDesign`), each validated with an error naming the field and 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 
 from ..config import (
     KERNEL_CLOCK_MHZ,
@@ -14,14 +14,11 @@ from ..config import (
     Config,
     Integer,
     Nullable,
-    Real,
     check_value,
 )
 from ..errors import ConfigError
 
 LEAF_STORAGES = ("bram", "uram", "ddr", "auto")
-IMAGE_STORAGES = ("ddr", "onchip")
-TREE_SCHEDULES = ("sequential", "pipelined")
 DDR_PORT_BITS = (32, 64, 128, 256, 512)
 
 _POSITIVE = Integer(1, None)
@@ -29,9 +26,10 @@ _POSITIVE = Integer(1, None)
 
 @dataclass(frozen=True)
 class Widths(Config):
-    """Bit widths the cost model needs (a :class:`~hwcodesign.quantize.QuantSpec` has them
-    all): leaves, feature-pool deltas, split thresholds, the shape accumulator and the
-    similarity coefficients.  Pixels are uint8."""
+    """Bit widths and fractions the cost model needs (a :class:`~hwcodesign.quantize.QuantSpec`
+    has them all): leaves, feature-pool deltas, split thresholds, the shape accumulator and the
+    similarity coefficients, and the fractional bits that set the kernel's intermediate widths
+    (defaults: QuantSpec's).  Pixels are uint8."""
 
     leaf_bits: int = 16
     leaf_exponent_bits: int = 0     # per-leaf shifts (QuantSpec per_leaf scales); 0 = none
@@ -44,12 +42,21 @@ class Widths(Config):
     atom_bits: int = 16
     code_bits: int = 16
     code_acc_bits: int = 32
+    #: fractional bits (QuantSpec fields of the same names)
+    shape_frac: int = 28
+    mean_frac: int = 24
+    coef_frac: int = 16
+    delta_frac: int = 22
+    recip_frac: int = 24
+    out_frac: int = 8
 
     WHAT = "widths"
-    CONSTRAINTS = {name: Integer(0 if name == "leaf_exponent_bits" else 1, 64)
-                   for name in ("leaf_bits", "leaf_exponent_bits", "delta_bits", "threshold_bits",
-                                "shape_bits", "coef_bits", "codeword_bits", "atom_bits",
-                                "code_bits", "code_acc_bits")}
+    CONSTRAINTS = {**{name: Integer(0 if name == "leaf_exponent_bits" else 1, 64)
+                      for name in ("leaf_bits", "leaf_exponent_bits", "delta_bits",
+                                   "threshold_bits", "shape_bits", "coef_bits", "codeword_bits",
+                                   "atom_bits", "code_bits", "code_acc_bits")},
+                   **{name: Integer(0, 63) for name in ("shape_frac", "mean_frac", "coef_frac",
+                                                        "delta_frac", "recip_frac", "out_frac")}}
 
     @classmethod
     def of(cls, obj) -> Widths:
@@ -58,25 +65,31 @@ class Widths(Config):
         if obj is None or isinstance(obj, (cls, Mapping)):
             return cls.from_mapping(obj)
         names = [f.name for f in fields(cls)]
-        missing = [n for n in names if not hasattr(obj, n) and n not in _CODEBOOK_WIDTHS]
+        missing = [n for n in names if not hasattr(obj, n) and n not in _OPTIONAL_WIDTHS]
         if missing:
             raise ConfigError(f"widths: {type(obj).__name__} has no {missing[0]!r}; give "
                               f"Widths, a QuantSpec or a mapping of {', '.join(names)}")
         return cls(**{n: getattr(obj, n) for n in names if hasattr(obj, n)})
 
 
-_CODEBOOK_WIDTHS = ("codeword_bits", "atom_bits", "code_bits", "code_acc_bits")
+#: what an object given as widths may lack (the defaults are taken)
+_OPTIONAL_WIDTHS = ("codeword_bits", "atom_bits", "code_bits", "code_acc_bits", "shape_frac",
+                    "mean_frac", "coef_frac", "delta_frac", "recip_frac", "out_frac")
 
 
 @dataclass(frozen=True)
 class ModelDims:
     """The sizes of an ERT model: N landmarks and (n_trees, depth, pool_size) per cascade,
     and, for leaf codebooks, per cascade ``("vq", K)`` or ``("dl", L, alpha)`` in
-    ``codebooks`` (empty: plain leaves everywhere; None in it: a plain cascade)."""
+    ``codebooks`` (empty: plain leaves everywhere; None in it: a plain cascade).  ``facts``
+    (:class:`~hwcodesign.quantize.ert_widths.ModelFacts`, a quantized model's) set the widths of
+    the kernel's intermediates; None bounds them by the spec's ranges.  They do not take part
+    in comparisons: two models of the same sizes are the same dims."""
 
     n_landmarks: int
     cascades: tuple = ()
     codebooks: tuple = ()
+    facts: object = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "n_landmarks", check_value("model dims", "n_landmarks",
@@ -104,6 +117,7 @@ class ModelDims:
             raise ConfigError("model dims: a model needs at least one cascade")
         object.__setattr__(self, "cascades", tuple(out))
         object.__setattr__(self, "codebooks", _codebook_dims(self.codebooks, len(out)))
+        object.__setattr__(self, "facts", _facts(self.facts))
 
     @classmethod
     def of(cls, obj) -> ModelDims:
@@ -113,11 +127,13 @@ class ModelDims:
         if isinstance(obj, cls):
             return obj
         if isinstance(obj, Mapping):
-            unknown = [k for k in obj if k not in ("n_landmarks", "cascades", "codebooks")]
+            unknown = [k for k in obj if k not in ("n_landmarks", "cascades", "codebooks",
+                                                   "facts")]
             if unknown or "n_landmarks" not in obj:
-                raise ConfigError("model dims: expected the keys n_landmarks, cascades and "
-                                  "codebooks, got " + ", ".join(map(repr, obj)))
-            return cls(obj["n_landmarks"], obj.get("cascades", ()), obj.get("codebooks") or ())
+                raise ConfigError("model dims: expected the keys n_landmarks, cascades, "
+                                  "codebooks and facts, got " + ", ".join(map(repr, obj)))
+            return cls(obj["n_landmarks"], obj.get("cascades", ()), obj.get("codebooks") or (),
+                       obj.get("facts"))
         if hasattr(obj, "n_landmarks") and hasattr(obj, "cascades"):
             try:
                 cas = [(c.n_trees, c.depth, c.feature_pool_size) for c in obj.cascades]
@@ -126,7 +142,12 @@ class ModelDims:
             codes = [getattr(c, "codebook", None) for c in obj.cascades]
             books = [None if b is None else (b.method, b.size) if b.method == "vq"
                      else (b.method, b.size, b.nonzeros) for b in codes]
-            return cls(obj.n_landmarks, cas, books if any(codes) else ())
+            facts = None
+            if hasattr(obj, "recip_bits") and hasattr(obj, "fq"):   # a FixedERT
+                from ..quantize.ert_widths import model_facts
+
+                facts = model_facts(obj)
+            return cls(obj.n_landmarks, cas, books if any(codes) else (), facts)
         if isinstance(obj, (tuple, list)) and len(obj) == 2:
             return cls(obj[0], obj[1])
         raise ConfigError(f"model dims: cannot read the sizes of {type(obj).__name__}")
@@ -143,11 +164,29 @@ class ModelDims:
         out = {"n_landmarks": self.n_landmarks, "cascades": [list(c) for c in self.cascades]}
         if self.codebooks:
             out["codebooks"] = [None if b is None else list(b) for b in self.codebooks]
+        if self.facts is not None:
+            out["facts"] = self.facts.to_dict()
         return out
 
     def codebook(self, cascade: int):
         """``("vq", K)``, ``("dl", L, alpha)`` or None (plain leaves) for a cascade."""
         return self.codebooks[cascade] if self.codebooks else None
+
+
+def _facts(facts):
+    """ModelDims.facts as ModelFacts (or None), from ModelFacts or a mapping of its fields."""
+    from ..quantize.ert_widths import ModelFacts
+
+    if facts is None or isinstance(facts, ModelFacts):
+        return facts
+    if isinstance(facts, Mapping):
+        known = set(ModelFacts.__dataclass_fields__)
+        unknown = [k for k in facts if k not in known]
+        if unknown:
+            raise ConfigError(f"model dims: facts: unknown field {unknown[0]!r}; known fields: "
+                              + ", ".join(known))
+        return ModelFacts(**facts)
+    raise ConfigError(f"model dims: facts must be a mapping of ModelFacts fields, got {facts!r}")
 
 
 def _codebook_dims(codebooks, n_cascades: int) -> tuple:
@@ -175,66 +214,79 @@ def _codebook_dims(codebooks, n_cascades: int) -> tuple:
     return tuple(out)
 
 
+#: design fields of earlier versions that the emitted kernel has no choice of: the reason each
+#: is refused (at every entry: HLSDesign.from_mapping, the explore schema, verify)
+RETIRED_FIELDS = {
+    "tree_schedule": "the kernel has one schedule: every tree walked, LANES at a time, one "
+                     "tree per MAX_DEPTH cycles per lane, then the leaf sums",
+    "image_storage": "the kernel reads the image from device memory, one pixel per read",
+    "pixel_ports": "the kernel reads the image through one port",
+    "share_datapath": "the kernel runs every cascade through one shared datapath",
+    "transform_macs_per_cycle": "the similarity fit takes one landmark (4 MACs) a cycle",
+    "ddr_share": "the share of the DDR bandwidth the kernel gets is the estimator's constant "
+                 "DDR_SHARE (ESTIMATOR.md), not a design choice",
+    "ddr_overlap": "DDR leaf rows stream into the adder as they arrive (always)",
+}
+
+
 @dataclass(frozen=True)
 class HLSDesign(Config):
-    """The kernel's design choices (see ESTIMATOR.md for what each one changes).
+    """The kernel's design choices, each one a choice of the emitted kernel
+    (``hls_kernels/ert``; ESTIMATOR.md has what each changes).
 
-    - ``trees_in_parallel``: tree lanes L, 1..T; the tree arrays are partitioned by L and
-      every lane has its own copy of the feature pixels.
-    - ``leaf_storage``: ``bram``, ``uram``, ``ddr`` or ``auto`` (on chip if it fits the target,
-      UltraRAM first for big leaf tables on parts that have it, else DDR).
-    - ``pixel_ports``: image reads issued per cycle in the feature stage, 1 or 2.
+    - ``trees_in_parallel``: tree lanes L, 1..T: lane u walks trees u, u + L, ... of its own
+      split bank on its own copy of the feature pixels, and the lanes' leaf words go through an
+      adder tree.
+    - ``leaf_storage``: ``bram``, ``uram`` (on-chip RAMs loaded with the model), ``ddr`` (leaf
+      rows in device memory) or ``auto`` (on chip if every memory fits the target, UltraRAM
+      first for big leaf tables on parts that have it, else DDR).
     - ``clock_mhz``: kernel clock; None takes the target's default.
-    - ``tree_schedule``: ``sequential`` (the kernel template: walk all trees L at a time, one
-      dependent level after another, then add the chosen leaves L trees at a time) or
-      ``pipelined`` (tree walks pipelined at one level per cycle per lane, the leaf addition
-      overlapping the next walk).
-    - ``image_storage``: ``ddr`` (the template: single-pixel AXI reads of the image) or
-      ``onchip`` (a buffer holding the face's pixels; filling it is not modelled).
-    - ``share_datapath``: one transform/feature/tree datapath used by every cascade; False
-      (the template) instantiates one per cascade.
-    - ``transform_macs_per_cycle``: parallel MACs of the similarity fit (4 = one landmark per
-      cycle, the template).
-    - ``leaf_values_per_cycle``: leaf values each lane adds per cycle, 1..2N; None = 1 for the
-      sequential schedule (the template's LEAF_ADD loop), 2N for the pipelined one.
-    - ``ddr_share``: fraction of the target's peak DDR bandwidth the kernel gets (DRAM
-      efficiency on short bursts and sharing with the CPU/other masters).
-    - ``ddr_port_bits``: width of the AXI master that reads DDR leaves.
-    - ``ddr_overlap``: pipelined schedule only: DDR leaf reads overlap the tree walks.
+    - ``leaf_values_per_cycle``: V, the leaf values of one on-chip leaf word, which a lane adds
+      per cycle, 1..2N; None: as many as a 72-bit URAM word holds (four 16-bit leaves).  With
+      ``ddr`` the leaves port's word sets it (leave it None).
+    - ``ddr_port_bits``: width of the leaves port (``ddr``): 32 .. 512 bits.
+    - ``ap_types``: storage and intermediate types as ``ap_int<W>`` at their widths (the build
+      to synthesize: memories and multipliers exactly as wide as estimated), else the
+      ``<cstdint>`` containers (a fast C++ build; memories are as wide as the containers).
+
+    Fields of earlier versions that the kernel has no choice of (:data:`RETIRED_FIELDS`) are
+    refused with the reason.
     """
 
     trees_in_parallel: int = 1
     leaf_storage: str = "auto"
-    pixel_ports: int = 1
     clock_mhz: float | None = None
-    tree_schedule: str = "sequential"
-    image_storage: str = "ddr"
-    share_datapath: bool = False
-    transform_macs_per_cycle: int = 4
     leaf_values_per_cycle: int | None = None
-    ddr_share: float = 0.5
     ddr_port_bits: int = 128
-    ddr_overlap: bool = True
+    ap_types: bool = False
 
     WHAT = "HLS design"
     CONSTRAINTS = {
         "trees_in_parallel": _POSITIVE,
         "leaf_storage": Choice(LEAF_STORAGES),
-        "pixel_ports": Choice((1, 2)),
         "clock_mhz": Nullable(KERNEL_CLOCK_MHZ, description=f"{KERNEL_CLOCK_MHZ.description} "
                                                             "or null (the target's default)"),
-        "tree_schedule": Choice(TREE_SCHEDULES),
-        "image_storage": Choice(IMAGE_STORAGES),
-        "share_datapath": Boolean(),
-        "transform_macs_per_cycle": Integer(1, 256),
         "leaf_values_per_cycle": Nullable(_POSITIVE),
-        "ddr_share": Real(0, 1, closed="right"),
         "ddr_port_bits": Choice(DDR_PORT_BITS),
-        "ddr_overlap": Boolean(),
+        "ap_types": Boolean(),
     }
 
-    def values_per_cycle(self, n_landmarks: int) -> int:
-        """Leaf values each lane adds per cycle (resolving None by the schedule)."""
-        if self.leaf_values_per_cycle is not None:
-            return self.leaf_values_per_cycle
-        return 1 if self.tree_schedule == "sequential" else 2 * n_landmarks
+    def check_rules(self) -> None:
+        self.require(self.leaf_storage != "ddr" or self.leaf_values_per_cycle is None,
+                     "leaf_values_per_cycle is set by the leaves port with leaf_storage "
+                     "'ddr' (ddr_port_bits / the leaves' container bits): leave it null")
+
+    @classmethod
+    def from_mapping(cls, values, source: str | None = None):
+        """:meth:`Config.from_mapping`, refusing a retired field with its reason."""
+        if isinstance(values, Mapping):
+            for key in values:
+                if key in RETIRED_FIELDS:
+                    raise ConfigError(retired_message(key, source or cls.WHAT))
+        return super().from_mapping(values, source)
+
+
+def retired_message(key: str, where: str = "HLS design") -> str:
+    """The message refusing a retired HLSDesign field."""
+    return (f"{where}: {key} is not a design choice of the emitted kernel "
+            f"({RETIRED_FIELDS[key]}); remove it")

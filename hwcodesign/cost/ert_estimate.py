@@ -1,76 +1,51 @@
-"""The analytic cost model of the ERT kernel: operation counts, cycles, memories, DSPs, LUT/FF
-and a roofline for GPUs.  Every formula and constant is explained in ``ESTIMATOR.md`` beside
-this file; the numbers here are estimates for comparing designs, not synthesis results.
+"""The analytic cost model of the ERT kernel that ``hls_kernels/ert`` emits: operation counts,
+cycles per face, the model-load time, memories, DSPs and rough LUT/FF, and a roofline for GPUs.
+Every formula and constant is explained in ``ESTIMATOR.md`` beside this file, which also says
+which constants are uncalibrated; the numbers are estimates for comparing designs, not synthesis
+results.
 
-The kernel modelled (Vitis HLS, one face per call), per cascade of T trees of depth d with a
-pool of P pixels and N landmarks:
+The kernel (one datapath for every cascade, its memories loaded at run time), per cascade of T
+trees of depth d with a pool of P pixels and N landmarks:
 
 1. similarity transform from the mean shape to the current shape: 4N MACs + 2 multiplies
    (none when N == 1);
 2. P feature pixels, each 4 MACs (2x2 transform times delta) + 2 multiplies (unit box to
    image) and one image read;
 3. T trees, each d comparisons from the root, then one leaf vector of 2N values added to the
-   shape accumulator -- with leaf codebooks (``ModelDims.codebooks``): VQ, the leaf's code
-   read, then its codeword added (the lanes share the codebook ROM's two ports); DL, the
-   leaf's alpha coefficients added into an L-vector, and once per cascade a 2N x L dictionary
-   product (one MAC a cycle) rounded into the shape.  Their memories replace ``leaves``:
-   ``leaf_codes`` (per leaf), ``codewords`` (+ ``codeword_exps``) or ``atoms``, all on chip;
+   cascade's leaf sums -- with leaf codebooks (``ModelDims.codebooks``): VQ, the leaf's code
+   read, then its codeword added; DL, the leaf's alpha coefficients added into an L-vector, and
+   once per cascade a 2N x L dictionary product rounded into the shape;
 
 and once per face at the end 2N multiplies mapping the shape to image coordinates.
-:func:`operation_counts` counts these exactly as the bit-exact emulator's counters do
-(``hwcodesign.verify.ert_emulator.COUNTER_KEYS`` plus ``output_macs``).  :func:`estimate`'s
-default :class:`HLSDesign` follows the structure of ``hls_kernels/ert/kernel.cpp.tmpl`` (one
-datapath per cascade, image read from DDR, trees walked then accumulated L at a time); the
-other settings describe variants of it.
+:func:`operation_counts` counts these exactly as the bit-exact emulator's counters and the
+kernel's own (C simulation) counters do.  :func:`estimate` prices the kernel's structure
+(:func:`hwcodesign.cost.ert_structure.kernel_structure`: the memories, ports, loops and
+instances the emitted project declares, ``cost = structure``) with :mod:`.ert_kernel`.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
-from ..bitwidth import byte_count, index_bits, index_byte_count
+from ..bitwidth import byte_count, index_byte_count
 from ..errors import ConfigError
 from .ert_design import HLSDesign, ModelDims, Widths
-from .fpga_blocks import (
-    ADD_LATENCY,
-    BASE_FFS,
-    BASE_LUTS,
-    DDR_LATENCY_NS,
-    DDR_OUTSTANDING,
-    LOOP_OVERHEAD,
-    M_AXI_FFS,
-    M_AXI_LUTS,
-    MUL_LATENCY,
-    PORTS_PER_BANK,
-    READ_LATENCY,
-    URAM_BITS,
-    bram18_for,
-    capacity_of,
-    dsp_for,
-    fpga_target,
-    uram_for,
+from .ert_kernel import (
+    CALL_US,
+    LogicConstants,
+    cycles_per_face,
+    ddr_link,
+    load_time,
+    logic_counts,
+    memory_costs,
+    multipliers,
+    resolve_storage,
+    structure_for,
 )
+from .ert_structure import KernelStructure
+from .fpga_blocks import capacity_of, fpga_target
 from .targets import FPGATarget, GPUTarget, load_target
-
-# ------------------------------------------------------------------------- ERT kernel constants
-
-#: One tree level: read the split, read its two feature pixels, compare and pick the child.
-LEVEL_LATENCY = READ_LATENCY + READ_LATENCY + ADD_LATENCY
-#: Similarity fit: read, multiply, add the pair, accumulate, multiply by 1/|mean|^2, saturate.
-TRANSFORM_LATENCY = READ_LATENCY + MUL_LATENCY + 2 * ADD_LATENCY + MUL_LATENCY + ADD_LATENCY
-#: One feature pixel: pool read, anchor read, 2x2 multiply, add, + anchor, box multiply,
-#: + left/top and round, address multiply (y * width), + x, image read, feature write.
-FEATURE_LATENCY = (READ_LATENCY + READ_LATENCY + MUL_LATENCY + 2 * ADD_LATENCY + MUL_LATENCY
-                   + ADD_LATENCY + MUL_LATENCY + ADD_LATENCY + READ_LATENCY + 1)
-#: Mapping the shape to image pixels: read, multiply, add, write.
-OUTPUT_LATENCY = READ_LATENCY + MUL_LATENCY + ADD_LATENCY + 1
-#: Width of box sizes and image coordinates: the kernel's ``int`` arguments.
-IMAGE_COORD_BITS = 32
-#: Width of one ``leaf_of`` entry (the chosen leaf of a tree, declared ``int``).
-LEAF_INDEX_BITS = 32
-#: A leaf table at least this big prefers UltraRAM under ``leaf_storage='auto'``.
-URAM_PREFERRED_BITS = URAM_BITS
 
 OP_KEYS = ("transform_macs", "feature_macs", "comparisons", "leaf_adds", "image_reads",
            "bytes_image", "bytes_splits", "bytes_leaves", "bytes_leaf_exps", "bytes_pool")
@@ -145,7 +120,8 @@ def operation_counts(n_landmarks: int, cascades, widths=None, codebooks=None) ->
 # ----------------------------------------------------------------------------- estimate
 @dataclass
 class Estimate:
-    """Cycles, latency, throughput and resources of one design on one FPGA target."""
+    """Cycles, latency, throughput, model-load time, resources and structure of one design on
+    one FPGA target."""
 
     target: str
     part: str
@@ -154,6 +130,7 @@ class Estimate:
     dims: ModelDims
     widths: Widths
     design: HLSDesign
+    structure: KernelStructure
     cycles: dict
     per_cascade: list
     memories: list
@@ -161,20 +138,39 @@ class Estimate:
     resources_by_part: dict
     capacity: dict
     operations: dict
+    load: dict
     ddr: dict | None = None
+    constants: LogicConstants = field(default_factory=LogicConstants)
 
     @property
     def total_cycles(self) -> int:
         return self.cycles["total"]
 
     @property
-    def latency_ms(self) -> float:
-        """Kernel time per face (one face per call, no host overhead)."""
+    def kernel_ms(self) -> float:
+        """The kernel's time per face (its cycles at the clock)."""
         return self.cycles["total"] / (self.clock_mhz * 1e3)
 
     @property
+    def latency_ms(self) -> float:
+        """Time per face: the kernel's cycles and the host's per-call overhead (CALL_US)."""
+        return self.kernel_ms + CALL_US / 1e3
+
+    @property
     def faces_per_second(self) -> float:
-        return self.clock_mhz * 1e6 / self.cycles["total"]
+        return 1e3 / self.latency_ms
+
+    @property
+    def model_bytes(self) -> int:
+        """Bytes of the model in the kernel's memories, and of its leaf rows in DDR."""
+        on_chip = byte_count(sum(m["bits"] for m in self.memories if m["model"]))
+        rows = 0
+        if self.leaf_storage == "ddr":
+            cap = self.structure.capacity
+            port = cap["WORDS_PER_ROW"] * cap["VALUES_PER_WORD"] * self.structure.types[
+                "ddr_leaf_t"] // 8
+            rows = sum(t * (1 << d) for t, d, _ in self.dims.cascades) * port
+        return on_chip + rows
 
     def _capacity(self, target) -> dict:
         if target is None:
@@ -197,8 +193,7 @@ class Estimate:
         out = []
         for key, have in cap.items():
             need = self.resources[key]
-            limit = have * max_utilization
-            if need > limit:
+            if need > have * max_utilization:
                 if max_utilization == 1.0:
                     out.append(f"{key}: needs {need}, {name} has {have}")
                 else:
@@ -212,27 +207,25 @@ class Estimate:
     def to_dict(self) -> dict:
         """Everything as plain ints, floats, strings, lists and dicts (JSON/YAML-safe)."""
         return {
-            "target": self.target,
-            "part": self.part,
-            "clock_mhz": float(self.clock_mhz),
-            "leaf_storage": self.leaf_storage,
-            "model": self.dims.to_dict(),
-            "widths": self.widths.to_dict(),
-            "design": self.design.to_dict(),
-            "cycles": dict(self.cycles),
-            "per_cascade": [dict(c) for c in self.per_cascade],
+            "target": self.target, "part": self.part, "clock_mhz": float(self.clock_mhz),
+            "leaf_storage": self.leaf_storage, "model": self.dims.to_dict(),
+            "widths": self.widths.to_dict(), "design": self.design.to_dict(),
+            "cycles": dict(self.cycles), "per_cascade": [dict(c) for c in self.per_cascade],
+            "kernel_ms": float(self.kernel_ms), "call_us": float(CALL_US),
             "latency_ms": float(self.latency_ms),
             "faces_per_second": float(self.faces_per_second),
+            "load": dict(self.load), "model_bytes": int(self.model_bytes),
             "resources": dict(self.resources),
             "resources_by_part": {k: dict(v) for k, v in self.resources_by_part.items()},
             "capacity": dict(self.capacity),
             "utilization": {k: (float(v) if math.isfinite(v) else None)
                             for k, v in self.utilization().items()},
-            "fits": self.fits(),
-            "violations": self.violations(),
+            "fits": self.fits(), "violations": self.violations(),
             "memories": [dict(m) for m in self.memories],
             "operations": dict(self.operations),
             "ddr": dict(self.ddr) if self.ddr else None,
+            "calibrated": bool(self.constants.calibrated),
+            "structure": self.structure.to_dict(),
         }
 
     def format_table(self) -> str:
@@ -240,370 +233,49 @@ class Estimate:
         d = self.dims
         shapes = sorted(set(d.cascades))
         shape = ", ".join(f"{t} trees depth {dp} pool {p}" for t, dp, p in shapes)
+        cap = self.structure.capacity
         lines = [
             f"ERT kernel estimate on {self.target} ({self.part}) at {self.clock_mhz:g} MHz, "
             f"leaves in {self.leaf_storage}",
             f"model: {d.n_landmarks} landmarks, {d.n_cascades} cascades ({shape})",
-            "design: " + ", ".join(f"{k}={v}" for k, v in self.design.to_dict().items()),
+            f"design: {cap['LANES']} tree lanes, {cap['VALUES_PER_WORD']} leaf values a word, "
+            f"ap_types {str(self.design.ap_types).lower()}; one datapath for every cascade",
             "",
             f"{'cycles per face':<18}{'cycles':>12}{'share':>8}",
         ]
         total = self.cycles["total"]
-        for key in ("init", "transform", "features", "trees", "output"):
+        for key in ("init", "similarity", "features", "walk", "leaves", "update", "output",
+                    "call"):
             v = self.cycles[key]
             lines.append(f"  {key:<16}{v:>12,}{v / total:>8.1%}")
         lines.append(f"  {'total':<16}{total:>12,}")
         if self.ddr:
-            lines.append(f"  (DDR leaf transfer {self.cycles['ddr_transfer']:,} cycles, "
-                         f"{'overlapped with' if self.ddr['overlap'] else 'after'} the walks)")
-        lines += [f"latency {self.latency_ms * 1e3:,.2f} us/face, "
-                  f"{self.faces_per_second:,.0f} faces/s", ""]
+            lines.append(f"  (of which DDR leaf rows {self.cycles['ddr_transfer']:,} cycles)")
+        lines += [f"latency {self.latency_ms * 1e3:,.2f} us/face ({self.kernel_ms * 1e3:,.2f} "
+                  f"kernel + {CALL_US:g} call), {self.faces_per_second:,.0f} faces/s; "
+                  f"loading the model: {self.load['ms']:,.2f} ms", ""]
         util = self.utilization()
+        note = "" if self.constants.calibrated else " (rough)"
         lines.append(f"{'resource':<18}{'used':>12}{'available':>12}{'util':>9}")
         labels = {"bram18": "BRAM18", "uram": "URAM", "dsps": "DSP48E2",
-                  "luts": "LUT (rough)", "ffs": "FF (rough)"}
+                  "luts": f"LUT{note}", "ffs": f"FF{note}"}
         for key, label in labels.items():
             u = util[key]
             us = f"{u:.1%}" if math.isfinite(u) else "n/a"
             lines.append(f"  {label:<16}{self.resources[key]:>12,}{self.capacity[key]:>12,}"
                          f"{us:>9}")
-        lines += ["", f"{'memory':<14}{'in':<6}{'width':>7}{'depth':>11}{'banks':>7}"
+        lines += ["", f"{'memory':<14}{'in':<10}{'width':>6}{'depth':>10}{'banks':>6}"
                   f"{'Mbit':>9}{'BRAM18':>8}{'URAM':>6}"]
         for m in self.memories:
-            lines.append(f"  {m['name']:<12}{m['storage']:<6}{m['width_bits']:>7}"
-                         f"{m['depth']:>11,}{m['banks']:>7}{m['bits'] / 1e6:>9.3f}"
+            lines.append(f"  {m['name']:<12}{m['storage']:<10}{m['width_bits']:>6}"
+                         f"{m['depth']:>10,}{m['banks']:>6}{m['bits'] / 1e6:>9.3f}"
                          f"{m['bram18']:>8}{m['uram']:>6}")
         v = self.violations()
         lines += ["", "fits: yes" if not v else "fits: NO (" + "; ".join(v) + ")"]
         return "\n".join(lines)
 
 
-def _shape_in_registers(n: int, design: HLSDesign) -> bool:
-    """The current shape needs more than a dual-port memory's two ports per cycle."""
-    lm = -(-design.transform_macs_per_cycle // 4)
-    return design.values_per_cycle(n) > 1 or design.pixel_ports > 1 or lm > 1
-
-
-def _memories(dims: ModelDims, w: Widths, design: HLSDesign, storage: str) -> list[dict]:
-    """The kernel's memories, summed over cascades: payload bits, word width, the deepest
-    bank, bank count, BRAM18 and URAM.  Every cascade has its own arrays; the tree arrays are
-    partitioned by the lanes and every bank is sized like the deepest one."""
-    n, lanes, s = dims.n_landmarks, design.trees_in_parallel, w.shape_bits
-    vpc = design.values_per_cycle(n)
-    chunks = -(-2 * n // vpc)
-    lm = -(-design.transform_macs_per_cycle // 4)
-    pool_w = index_bits(n) + 2 * w.delta_bits
-    copies = 1 if design.share_datapath else dims.n_cascades
-    p_max = max(p for _, _, p in dims.cascades)
-
-    def entry(name, where, width, parts):
-        """parts: (depth, banks) of each array of this memory."""
-        parts = list(parts)
-        m = {"name": name, "storage": where, "width_bits": width,
-             "depth": max(d for d, _ in parts), "banks": max(b for _, b in parts),
-             "bits": 0, "bram18": 0, "uram": 0}
-        for depth, banks in parts:
-            m["bits"] += depth * banks * width
-            if where == "bram":
-                m["bram18"] += banks * bram18_for(depth, width)
-            elif where == "uram":
-                m["uram"] += banks * uram_for(depth, width)
-        return m
-
-    plain = [c for i, c in enumerate(dims.cascades) if dims.codebook(i) is None]
-    leaf_mems = []
-    if plain:
-        leaves = entry("leaves", storage, vpc * w.leaf_bits,
-                       ((-(-t // lanes) * (1 << d) * chunks, min(lanes, t)) for t, d, _ in plain))
-        leaves["bits"] = sum(t * (1 << d) * 2 * n for t, d, _ in plain) * w.leaf_bits  # payload
-        leaf_mems.append(leaves)
-        if w.leaf_exponent_bits:
-            leaf_mems.append(entry("leaf_exps", "bram", w.leaf_exponent_bits,
-                                   ((-(-t // lanes) * (1 << d), min(lanes, t))
-                                    for t, d, _ in plain)))
-    leaf_mems += _codebook_memories(dims, w, design, storage, entry)
-    split_parts = []
-    for t, d, p in dims.cascades:
-        split_parts.append((-(-t // lanes) * ((1 << d) - 1), min(lanes, t),
-                            2 * index_bits(p) + w.threshold_bits))
-    width = max(x for _, _, x in split_parts)
-    splits = {"name": "splits", "storage": "bram", "width_bits": width,
-              "depth": max(d for d, _, _ in split_parts),
-              "banks": max(b for _, b, _ in split_parts),
-              "bits": sum(t * ((1 << d) - 1) * (2 * index_bits(p) + w.threshold_bits)
-                          for t, d, p in dims.cascades),
-              "bram18": sum(b * bram18_for(d, x) for d, b, x in split_parts), "uram": 0}
-    mems = [
-        *leaf_mems[:1],
-        splits,
-        *leaf_mems[1:],
-        entry("leaf_index", "bram", LEAF_INDEX_BITS,
-              ((-(-t // lanes), min(lanes, t)) for t, _, _ in dims.cascades)),
-        entry("pool", "bram", pool_w,
-              ((p, -(-design.pixel_ports // PORTS_PER_BANK)) for _, _, p in dims.cascades)),
-        entry("mean", "bram", 2 * s,
-              [(n, -(-lm // PORTS_PER_BANK))] * (2 if n > 1 else 1)),
-        entry("features", "bram", 8,
-              [(p_max if design.share_datapath else p, lanes)
-               for _, _, p in dims.cascades][:copies]),
-    ]
-    if not _shape_in_registers(n, design):
-        mems.append(entry("shape", "bram", s, [(2 * n, 1)]))
-    return mems
-
-
-def _codebook_memories(dims: ModelDims, w: Widths, design: HLSDesign, storage: str,
-                       entry) -> list[dict]:
-    """The leaf-codebook cascades' memories: per leaf its code (``leaf_codes``: a codeword
-    index, or alpha atom indices and coefficients), partitioned by the tree lanes like the
-    splits; per cascade one ROM of codewords (a zero codeword more where trees are padded)
-    and their shifts, or of dictionary atoms, read one value a cycle."""
-    n, lanes = dims.n_landmarks, design.trees_in_parallel
-    vq, dl = [], []
-    for c, (t, d, _) in enumerate(dims.cascades):
-        book = dims.codebook(c)
-        if book is not None:
-            (vq if book[0] == "vq" else dl).append((t, d, book))
-    vpc = design.values_per_cycle(n)
-    chunks = -(-2 * n // vpc)
-    mems = []
-    if vq:
-        words = [(b[1] + (1 if t % lanes else 0), t, d) for t, d, b in vq]
-        codes = entry("leaf_codes", storage, max(index_bits(k) for k, _, _ in words),
-                      ((-(-t // lanes) * (1 << d), min(lanes, t)) for _, t, d in words))
-        codes["bits"] = sum(t * (1 << d) * index_bits(k) for k, t, d in words)
-        book = entry("codewords", storage, vpc * w.codeword_bits,
-                     ((k * chunks, 1) for k, _, _ in words))
-        book["bits"] = sum(b[1] for _, _, b in vq) * 2 * n * w.codeword_bits
-        mems += [codes, book]
-        if w.leaf_exponent_bits:
-            mems.append(entry("codeword_exps", "bram", w.leaf_exponent_bits,
-                              ((k, 1) for k, _, _ in words)))
-    if dl:
-        width = max(b[2] * (index_bits(b[1]) + w.code_bits) for _, _, b in dl)
-        mems.append(entry("leaf_codes", storage, width,
-                          ((-(-t // lanes) * (1 << d), min(lanes, t)) for t, d, _ in dl)))
-        mems.append(entry("atoms", storage, w.atom_bits, ((2 * n * b[1], 1) for _, _, b in dl)))
-    return mems
-
-
-def _dsps(dims: ModelDims, w: Widths, design: HLSDesign) -> dict:
-    """DSP48E2s by stage; one datapath per cascade unless ``share_datapath``."""
-    s, c = w.shape_bits, IMAGE_COORD_BITS
-    copies = 1 if design.share_datapath else dims.n_cascades
-    transform = (design.transform_macs_per_cycle + 2) * dsp_for(s, s) \
-        if dims.n_landmarks > 1 else 0
-    per_port = 4 * dsp_for(w.coef_bits, w.delta_bits) + 2 * dsp_for(c, s) + dsp_for(c, c)
-    out = {"transform": copies * transform, "features": copies * design.pixel_ports * per_port,
-           "output": 2 * dsp_for(c, s), "trees": 0}
-    dl = _dl_cascades(dims)
-    if dl:   # one multiplier per DL cascade for its dictionary product
-        out["decode"] = (1 if design.share_datapath else len(dl)) * dsp_for(w.atom_bits,
-                                                                            w.code_acc_bits)
-    return out
-
-
-def _dl_cascades(dims: ModelDims) -> list[tuple]:
-    """(atoms L, nonzeros alpha) of every DL cascade."""
-    return [b[1:] for b in dims.codebooks if b is not None and b[0] == "dl"]
-
-
-def _logic(dims: ModelDims, w: Widths, design: HLSDesign, storage: str) -> tuple[dict, dict]:
-    """Rough LUT and FF counts by part (formulas in ESTIMATOR.md)."""
-    n, s, lanes = dims.n_landmarks, w.shape_bits, design.trees_in_parallel
-    vpc = design.values_per_cycle(n)
-    d_max = max(d for _, d, _ in dims.cascades)
-    copies = 1 if design.share_datapath else dims.n_cascades
-    regs = _shape_in_registers(n, design)
-    mux = -(-n // 4) if regs else 0        # LUT6s per bit of an N:1 mux (4:1 per LUT6)
-    ports, lm = design.pixel_ports, -(-design.transform_macs_per_cycle // 4)
-    ddr_leaves, ddr_image = storage == "ddr", design.image_storage == "ddr"
-    t_max = max(t for t, _, _ in dims.cascades)
-    sum_bits = w.leaf_bits + (1 << w.leaf_exponent_bits) - 1 + index_bits(t_max) + 1
-    # per value: an adder tree of L lanes at the leaf sums' width, one saturating add to the shape
-    lane_adds = vpc * (lanes * sum_bits + 2 * s)
-    luts = {
-        "control": BASE_LUTS + (M_AXI_LUTS if ddr_leaves else 0),
-        "transform": copies * (lm * 2 * s * mux + 4 * s) if n > 1 else 0,
-        "features": copies * ports * (2 * s * mux + 5 * s + 4 * IMAGE_COORD_BITS),
-        "trees": copies * lanes * (3 * (w.threshold_bits + 1) + 2 * d_max + 16),
-        "accumulate": copies * lane_adds
-        # a barrel shifter per lane value for the per-leaf shifts
-        + copies * lanes * vpc * w.leaf_bits * w.leaf_exponent_bits // 2,
-        "output": 2 * s * mux + 2 * s,
-    }
-    ffs = {
-        "control": BASE_FFS + (M_AXI_FFS if ddr_leaves else 0)
-        + (M_AXI_FFS * (ports - 1) if ddr_image else 0),
-        "transform": copies * (design.transform_macs_per_cycle + 2) * 2 * s if n > 1 else 0,
-        "features": copies * ports * FEATURE_LATENCY * s,
-        "trees": copies * lanes * d_max * LEVEL_LATENCY * (d_max + 16),
-        "accumulate": (2 * n * s if regs else 0)
-        + copies * lanes * vpc * w.leaf_bits * (2 if ddr_leaves else 1),
-        "output": 2 * s * OUTPUT_LATENCY,
-    }
-    if ddr_image and ports > 1:
-        luts["control"] += M_AXI_LUTS * (ports - 1)
-    dl = _dl_cascades(dims)
-    if dl:   # per DL cascade: alpha adders into the L-vector (registers), an L:1 read mux
-        n_dl = 1 if design.share_datapath else len(dl)
-        size, alpha = max(dl)
-        acc = w.code_acc_bits
-        luts["decode"] = n_dl * (alpha * 2 * acc + acc * -(-size // 4) + 2 * s)
-        ffs["decode"] = n_dl * (size * acc + MUL_LATENCY * (w.atom_bits + acc))
-    return luts, ffs
-
-
-def _ddr(target: FPGATarget, design: HLSDesign, clock_mhz: float) -> dict:
-    by_bandwidth = target.ddr_bandwidth_gbps * design.ddr_share * 1e3 / clock_mhz
-    bpc = min(by_bandwidth, design.ddr_port_bits / 8)
-    return {"bytes_per_cycle": bpc, "gbps": bpc * clock_mhz / 1e3,
-            "latency_cycles": math.ceil(DDR_LATENCY_NS * clock_mhz / 1e3)}
-
-
-def _cycles(dims: ModelDims, w: Widths, design: HLSDesign, storage: str, clock_mhz: float,
-            target: FPGATarget) -> tuple[dict, list, dict | None]:
-    n, lanes = dims.n_landmarks, design.trees_in_parallel
-    vpc = design.values_per_cycle(n)
-    chunks = -(-2 * n // vpc)
-    mpc = design.transform_macs_per_cycle
-    link = _ddr(target, design, clock_mhz)
-    ddr = None
-    if storage == "ddr":
-        ddr = dict(link, overlap=design.ddr_overlap and design.tree_schedule == "pipelined",
-                   bytes_per_face=0)
-    row_bytes = 2 * n * byte_count(w.leaf_bits)
-    if design.image_storage == "ddr":   # single-byte reads, DDR_OUTSTANDING in flight per port
-        pixels_per_cycle = design.pixel_ports * min(1.0, DDR_OUTSTANDING
-                                                    / link["latency_cycles"])
-        pixel_fill = FEATURE_LATENCY + link["latency_cycles"]
-    else:
-        pixels_per_cycle, pixel_fill = design.pixel_ports, FEATURE_LATENCY
-    per = []
-    for ci, (t, d, p) in enumerate(dims.cascades):
-        book = dims.codebook(ci)
-        used = min(lanes, t)
-        groups = -(-t // used)
-        c = {
-            "transform": (-(-4 * n // mpc) + TRANSFORM_LATENCY) if n > 1 else 0,
-            "features": math.ceil(p / pixels_per_cycle) + pixel_fill,
-            "ddr_transfer": 0,
-        }
-        if ddr is not None:
-            ddr["bytes_per_face"] += t * row_bytes
-            c["ddr_transfer"] = math.ceil(t * row_bytes / ddr["bytes_per_cycle"])
-        if book is not None:
-            c["trees"] = _codebook_tree_cycles(book, t, d, used, chunks, design.tree_schedule,
-                                               2 * n)
-        elif design.tree_schedule == "sequential":
-            # walk: per group of L trees, d dependent levels; then per group, add the leaves,
-            # vpc values per lane per cycle, the L lanes' leaves summed by an adder tree
-            walk = groups * (d * LEVEL_LATENCY + LOOP_OVERHEAD)
-            add_fill = (READ_LATENCY + ADD_LATENCY * (1 + math.ceil(math.log2(used))) + 1
-                        + LOOP_OVERHEAD)
-            if ddr is None:
-                add = groups * (chunks + add_fill)
-            else:
-                burst = math.ceil(used * row_bytes / ddr["bytes_per_cycle"])
-                add = groups * (max(chunks, burst) + add_fill + ddr["latency_cycles"])
-            c["trees"] = walk + add
-        else:
-            ii = max(d, chunks)
-            adder_tree = ADD_LATENCY * (1 + math.ceil(math.log2(used))) if used > 1 \
-                else ADD_LATENCY
-            fill = d * LEVEL_LATENCY + READ_LATENCY + adder_tree
-            if ddr is None:
-                c["trees"] = groups * ii + fill
-            elif ddr["overlap"]:
-                c["trees"] = max(groups * ii, c["ddr_transfer"]) + fill + ddr["latency_cycles"]
-            else:
-                burst = math.ceil(used * row_bytes / ddr["bytes_per_cycle"])
-                c["trees"] = groups * (ii + ddr["latency_cycles"] + burst) + fill
-        if book is None or book[0] == "vq":
-            # clear the leaf sums, and add them (<< shift, saturated) to the shape: 2N values
-            c["trees"] += 2 * (chunks + READ_LATENCY + ADD_LATENCY + LOOP_OVERHEAD)
-        c["total"] = c["transform"] + c["features"] + c["trees"]
-        per.append(c)
-    cycles = {
-        "init": 2 * n + READ_LATENCY,
-        "transform": sum(c["transform"] for c in per),
-        "features": sum(c["features"] for c in per),
-        "trees": sum(c["trees"] for c in per),
-        "output": n + OUTPUT_LATENCY,
-        "ddr_transfer": sum(c["ddr_transfer"] for c in per),
-    }
-    cycles["total"] = (cycles["init"] + cycles["transform"] + cycles["features"]
-                       + cycles["trees"] + cycles["output"])
-    return cycles, per, ddr
-
-
-def _codebook_tree_cycles(book, t: int, d: int, used: int, chunks: int, schedule: str,
-                          coordinates: int) -> int:
-    """Tree cycles of a leaf-codebook cascade (walks, then the leaves through their codes).
-
-    VQ: as plain leaves, with one more read (the code, then its codeword) and the lanes
-    sharing the codebook ROM's two ports.  DL: the walks, then one tree's alpha coefficients
-    into the L-vector per cycle, then per coordinate an L-long pipelined dot product (one MAC a
-    cycle) rounded and added to the shape."""
-    groups = -(-t // used)
-    if book[0] == "vq":
-        per_group = chunks * -(-used // PORTS_PER_BANK)
-        if schedule == "sequential":
-            walk = groups * (d * LEVEL_LATENCY + LOOP_OVERHEAD)
-            add_fill = (2 * READ_LATENCY + ADD_LATENCY * (1 + math.ceil(math.log2(used))) + 1
-                        + LOOP_OVERHEAD)
-            return walk + groups * (per_group + add_fill)
-        adder_tree = ADD_LATENCY * (1 + math.ceil(math.log2(used))) if used > 1 else ADD_LATENCY
-        return groups * max(d, per_group) + d * LEVEL_LATENCY + 2 * READ_LATENCY + adder_tree
-    _, size, _ = book
-    if schedule == "sequential":
-        walk = groups * (d * LEVEL_LATENCY + LOOP_OVERHEAD)
-    else:
-        walk = groups * d + d * LEVEL_LATENCY
-    codes = 1 + t + READ_LATENCY + ADD_LATENCY + LOOP_OVERHEAD   # clear, then a tree a cycle
-    decode = coordinates * (size + READ_LATENCY + MUL_LATENCY + 2 * ADD_LATENCY + LOOP_OVERHEAD)
-    return walk + codes + decode
-
-
-def _memory_fits(mems: list[dict], target: FPGATarget) -> bool:
-    return (sum(m["bram18"] for m in mems) <= target.bram18
-            and sum(m["uram"] for m in mems) <= target.uram)
-
-
-def choose_leaf_storage(dims, widths, design, target) -> str:
-    """The storage ``leaf_storage='auto'`` picks: BRAM or URAM if every memory then fits the
-    target (URAM tried first when the leaf table is at least one URAM's worth and the part
-    has URAM), else DDR.  A fixed choice is returned as it is."""
-    dims, w = ModelDims.of(dims), Widths.of(widths)
-    design = HLSDesign.from_mapping(design)
-    t = fpga_target(target)
-    if design.leaf_storage != "auto":
-        return design.leaf_storage
-    order = ["bram", "uram"]
-    if dims.codebooks:   # the codebook memories' payload decides
-        leaf_bits = sum(m["bits"] for m in _memories(dims, w, design, "bram")
-                        if m["name"] in CODEBOOK_MEMORIES)
-    else:
-        leaf_bits = dims.leaf_values() * w.leaf_bits
-    if t.uram > 0 and leaf_bits >= URAM_PREFERRED_BITS:
-        order = ["uram", "bram"]
-    for storage in order:
-        if storage == "uram" and t.uram == 0:
-            continue
-        if _memory_fits(_memories(dims, w, design, storage), t):
-            return storage
-    # leaf codebooks stay on chip (the kernel has no DDR form of them): the estimate then
-    # reports what does not fit
-    return order[0] if dims.codebooks else "ddr"
-
-
-def estimate(model_dims, widths, design, target) -> Estimate:
-    """Estimate the ERT kernel for ``model_dims`` (ModelDims, an ERTModel/FixedERT or a
-    mapping), ``widths`` (Widths, a QuantSpec, a mapping or None), ``design`` (HLSDesign, a
-    mapping or None) on an FPGA ``target`` (name, path or Target)."""
-    dims, w = ModelDims.of(model_dims), Widths.of(widths)
-    design = HLSDesign.from_mapping(design)
-    t = fpga_target(target)
+def _check_design(dims: ModelDims, design: HLSDesign) -> None:
     t_max = max(tr for tr, _, _ in dims.cascades)
     if design.trees_in_parallel > t_max:
         raise ConfigError(f"HLS design: trees_in_parallel = {design.trees_in_parallel} is "
@@ -615,23 +287,53 @@ def estimate(model_dims, widths, design, target) -> Estimate:
     if dims.codebooks and design.leaf_storage == "ddr":
         raise ConfigError("HLS design: leaf_storage = 'ddr' is not available with leaf "
                           "codebooks (their memories are on chip); use bram, uram or auto")
+
+
+def choose_leaf_storage(dims, widths, design, target) -> str:
+    """The storage ``leaf_storage='auto'`` picks: BRAM or URAM if every memory then fits the
+    target (URAM tried first when the leaf table is at least one URAM's worth and the part
+    has URAM), else DDR (leaf codebooks stay on chip).  A fixed choice is returned as it is."""
+    dims, w = ModelDims.of(dims), Widths.of(widths)
+    return resolve_storage(dims, w, HLSDesign.from_mapping(design), fpga_target(target))
+
+
+def estimate(model_dims, widths, design, target, *, constants: LogicConstants | None = None
+             ) -> Estimate:
+    """Estimate the ERT kernel for ``model_dims`` (ModelDims, an ERTModel/FixedERT or a
+    mapping; a FixedERT's facts set the intermediate widths), ``widths`` (Widths, a QuantSpec,
+    a mapping or None), ``design`` (HLSDesign, a mapping or None) on an FPGA ``target`` (name,
+    path or Target).  ``constants``: the LUT/FF/DSP constants; default the target's calibration
+    file (``targets/calibration/<target>.yaml``) when there is one, else uncalibrated."""
+    from .calibration import load_calibration
+
+    dims, w = ModelDims.of(model_dims), Widths.of(widths)
+    design = HLSDesign.from_mapping(design)
+    t = fpga_target(target)
+    _check_design(dims, design)
+    k = constants or load_calibration(t.name)
     clock = float(design.clock_mhz if design.clock_mhz is not None else t.clock_mhz)
-    storage = choose_leaf_storage(dims, w, design, t)
-    mems = _memories(dims, w, design, storage)
-    dsps = _dsps(dims, w, design)
-    luts, ffs = _logic(dims, w, design, storage)
-    cycles, per, ddr = _cycles(dims, w, design, storage, clock, t)
-    by_part = {
-        "bram18": {m["name"]: m["bram18"] for m in mems},
-        "uram": {m["name"]: m["uram"] for m in mems},
-        "dsps": dsps, "luts": luts, "ffs": ffs,
-    }
-    resources = {k: int(sum(v.values())) for k, v in by_part.items()}
+    storage = resolve_storage(dims, w, design, t)
+    st = structure_for(dims, w, design, storage, clock)
+    link = ddr_link(t, clock)
+    cycles, per = cycles_per_face(st, dims, link, design.ddr_port_bits)
+    mems = memory_costs(st, k)
+    dsps = {part: int(math.ceil(v * k.dsp_scale)) for part, v in multipliers(st, w).items()}
+    luts, ffs = logic_counts(st, w, mems, k)
+    by_part = {"bram18": {m["name"]: m["bram18"] for m in mems},
+               "uram": {m["name"]: m["uram"] for m in mems}, "dsps": dsps, "luts": luts,
+               "ffs": ffs}
+    resources = {key: int(sum(v.values())) for key, v in by_part.items()}
     ops = operation_counts(dims.n_landmarks, dims.cascades, w, dims.codebooks)["total"]
+    ddr = None
+    if storage == "ddr":
+        ddr = dict(link, bytes_per_face=sum(c[0] for c in dims.cascades) * 2
+                   * dims.n_landmarks * (st.types["ddr_leaf_t"] // 8),
+                   port_bits=design.ddr_port_bits)
     return Estimate(target=t.name, part=t.part, clock_mhz=clock, leaf_storage=storage,
-                    dims=dims, widths=w, design=design, cycles=cycles, per_cascade=per,
-                    memories=mems, resources=resources, resources_by_part=by_part,
-                    capacity=capacity_of(t), operations=ops, ddr=ddr)
+                    dims=dims, widths=w, design=design, structure=st, cycles=cycles,
+                    per_cascade=per, memories=mems, resources=resources,
+                    resources_by_part=by_part, capacity=capacity_of(t), operations=ops,
+                    load=load_time(st, link, clock), ddr=ddr, constants=k)
 
 
 # ----------------------------------------------------------------------------- GPU roofline

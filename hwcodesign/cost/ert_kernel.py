@@ -1,24 +1,18 @@
-"""The cost model of the shared-datapath ERT kernel (``hls_kernels/ert_v2``), derived from its
-structure (:mod:`.ert_structure`): cycles per face from its loops' trip counts and schedules,
-the model-load time, memories from its declared banks, DSPs from its multipliers at their
-declared widths, rough LUT/FF counts.  ``ESTIMATOR.md`` has every formula and says which
-constants are uncalibrated; a target's calibration file (:mod:`.calibration`) replaces them.
+"""How :func:`hwcodesign.cost.estimate` prices the ERT kernel's structure
+(:mod:`.ert_structure`): cycles per face from its loops' trip counts and schedules, the
+model-load time, memories from their declared banks, DSPs from its multipliers at their
+operands' widths, rough LUT/FF counts.  ``ESTIMATOR.md`` has every formula and says which
+constants are uncalibrated; a target's calibration file (:mod:`.calibration`) replaces the
+LUT/FF/DSP ones.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
-from ..errors import ConfigError
-from .ert_design import HLSDesign, ModelDims, Widths
-from .ert_structure import (
-    IMAGE_OUTSTANDING,
-    ROW_OUTSTANDING,
-    KernelStructure,
-    kernel_structure,
-    spec_of,
-)
+from .ert_design import HLSDesign, ModelDims
+from .ert_structure import IMAGE_OUTSTANDING, ROW_OUTSTANDING, KernelStructure, kernel_structure
 from .fpga_blocks import (
     ADD_LATENCY,
     CALL_OVERHEAD,
@@ -27,9 +21,7 @@ from .fpga_blocks import (
     READ_LATENCY,
     URAM_BITS,
     bram18_for_port,
-    capacity_of,
     dsp_for,
-    fpga_target,
     uram_for,
 )
 
@@ -62,42 +54,6 @@ class LogicConstants:
     register_ffs: float = 1.0        # per bit of a register array
     dsp_scale: float = 1.0           # DSPs per counted DSP48E2 tile
     calibrated: bool = False
-
-
-@dataclass
-class KernelEstimate:
-    """Cycles, latency, resources and structure of one design on one FPGA target."""
-
-    target: str
-    part: str
-    clock_mhz: float
-    leaf_storage: str
-    dims: ModelDims
-    design: HLSDesign
-    structure: KernelStructure
-    cycles: dict
-    per_cascade: list
-    memories: list
-    resources: dict
-    resources_by_part: dict
-    capacity: dict
-    operations: dict
-    load: dict
-    ddr: dict | None = None
-    constants: LogicConstants = field(default_factory=LogicConstants)
-
-    @property
-    def total_cycles(self) -> int:
-        return self.cycles["total"]
-
-    @property
-    def latency_ms(self) -> float:
-        """Time per face: the kernel's cycles and the host's call overhead."""
-        return self.cycles["total"] / (self.clock_mhz * 1e3) + CALL_US / 1e3
-
-    @property
-    def faces_per_second(self) -> float:
-        return 1e3 / self.latency_ms
 
 
 def _fill(trips: int, ii: int, depth: int) -> int:
@@ -148,7 +104,8 @@ def _cascade_cycles(st: KernelStructure, cas, book, n: int, link: dict, port_bit
     return c
 
 
-def _cycles(st: KernelStructure, dims: ModelDims, link: dict, port_bits: int):
+def cycles_per_face(st: KernelStructure, dims: ModelDims, link: dict, port_bits: int):
+    """(cycles by stage and ``total``, per-cascade cycles) of one face (COMMAND_PREDICT)."""
     n = dims.n_landmarks
     per = [_cascade_cycles(st, cas, dims.codebook(i), n, link, port_bits)
            for i, cas in enumerate(dims.cascades)]
@@ -210,7 +167,7 @@ def multipliers(st: KernelStructure, spec) -> dict:
     return out
 
 
-def _logic(st: KernelStructure, spec, mems: list, k: LogicConstants) -> tuple[dict, dict]:
+def logic_counts(st: KernelStructure, spec, mems: list, k: LogicConstants) -> tuple[dict, dict]:
     """Rough LUTs and FFs by part (ESTIMATOR.md): control and AXI masters, the datapath's
     adders and comparators, the lanes' walks and adder trees, memories' LUTs and FFs."""
     w, cap = st.widths, st.capacity
@@ -238,79 +195,29 @@ def _logic(st: KernelStructure, spec, mems: list, k: LogicConstants) -> tuple[di
             {p: int(math.ceil(v)) for p, v in ffs.items()})
 
 
-def choose_storage(dims, spec, design: HLSDesign, target, ap_types: bool, facts=None) -> str:
+def resolve_storage(dims: ModelDims, widths, design: HLSDesign, target) -> str:
     """``leaf_storage='auto'``: BRAM or URAM when every memory then fits the target (URAM first
     when the leaf table is at least one URAM's worth and the part has URAM), else DDR (leaf
     codebooks stay on chip).  A fixed choice is returned as it is."""
     if design.leaf_storage != "auto":
         return design.leaf_storage
-    bits = dims.leaf_values() * spec.leaf_bits
+    bits = dims.leaf_values() * widths.leaf_bits
     order = ["uram", "bram"] if target.uram and bits >= URAM_BITS else ["bram", "uram"]
     for storage in order:
         if storage == "uram" and not target.uram:
             continue
-        st = _structure(dims, spec, design, storage, ap_types, facts, 300.0)
-        mems = memory_costs(st, LogicConstants())
+        mems = memory_costs(structure_for(dims, widths, design, storage, target.clock_mhz),
+                            LogicConstants())
         if sum(m["bram18"] for m in mems) <= target.bram18 and \
                 sum(m["uram"] for m in mems) <= target.uram:
             return storage
     return order[0] if dims.codebooks else "ddr"
 
 
-def _structure(dims, spec, design, storage, ap_types, facts, clock):
-    if facts is not None:
-        dims = _with_facts(dims, facts)
-    return kernel_structure(dims, spec, leaf_storage=storage, lanes=design.trees_in_parallel,
-                            ap_types=ap_types, values=design.leaf_values_per_cycle
-                            if storage != "ddr" else None, port_bits=design.ddr_port_bits,
-                            clock_mhz=clock)
-
-
-def _with_facts(dims, facts):
-    out = ModelDims(dims.n_landmarks, dims.cascades, dims.codebooks)
-    object.__setattr__(out, "facts", facts)
-    return out
-
-
-def estimate_kernel(model_dims, widths, design, target, *, ap_types: bool = False,
-                    facts=None, constants: LogicConstants | None = None) -> KernelEstimate:
-    """Estimate the shared-datapath kernel for ``model_dims`` (ModelDims, an ERTModel or
-    FixedERT), ``widths`` (QuantSpec or Widths), ``design`` (HLSDesign or a mapping) on an FPGA
-    ``target``; ``facts``: the model's :class:`~hwcodesign.quantize.ert_widths.ModelFacts`
-    (taken from a FixedERT), ``constants`` the LUT/FF/DSP constants (default uncalibrated)."""
-    from ..quantize.ert_widths import model_facts
-    from .ert_estimate import operation_counts
-
-    if facts is None and hasattr(model_dims, "recip_bits"):
-        facts = model_facts(model_dims)
-    dims = ModelDims.of(model_dims)
-    spec = spec_of(widths if widths is not None else Widths())
-    design = HLSDesign.from_mapping(design)
-    t = fpga_target(target)
-    k = constants or LogicConstants()
-    t_max = max(tr for tr, _, _ in dims.cascades)
-    if design.trees_in_parallel > t_max:
-        raise ConfigError(f"HLS design: trees_in_parallel = {design.trees_in_parallel} is "
-                          f"outside its allowed range [1, {t_max}] (the trees per cascade)")
-    clock = float(design.clock_mhz if design.clock_mhz is not None else t.clock_mhz)
-    storage = choose_storage(dims, spec, design, t, ap_types, facts)
-    st = _structure(dims, spec, design, storage, ap_types, facts, clock)
-    link = ddr_link(t, clock)
-    cycles, per = _cycles(st, dims, link, design.ddr_port_bits)
-    mems = memory_costs(st, k)
-    dsps = {part: int(math.ceil(v * k.dsp_scale)) for part, v in multipliers(st, spec).items()}
-    luts, ffs = _logic(st, spec, mems, k)
-    by_part = {"bram18": {m["name"]: m["bram18"] for m in mems},
-               "uram": {m["name"]: m["uram"] for m in mems}, "dsps": dsps, "luts": luts,
-               "ffs": ffs}
-    resources = {key: int(sum(v.values())) for key, v in by_part.items()}
-    ops = operation_counts(dims.n_landmarks, dims.cascades, widths, dims.codebooks)["total"]
-    ddr = None
-    if storage == "ddr":
-        ddr = dict(link, bytes_per_face=sum(c[0] for c in dims.cascades) * 2
-                   * dims.n_landmarks * (st.types["ddr_leaf_t"] // 8))
-    return KernelEstimate(target=t.name, part=t.part, clock_mhz=clock, leaf_storage=storage,
-                          dims=dims, design=design, structure=st, cycles=cycles,
-                          per_cascade=per, memories=mems, resources=resources,
-                          resources_by_part=by_part, capacity=capacity_of(t), operations=ops,
-                          load=load_time(st, link, clock), ddr=ddr, constants=k)
+def structure_for(dims: ModelDims, widths, design: HLSDesign, storage: str,
+                  clock_mhz: float) -> KernelStructure:
+    """The kernel structure of ``design`` with its leaves in ``storage``."""
+    return kernel_structure(dims, widths, leaf_storage=storage,
+                            lanes=design.trees_in_parallel, ap_types=design.ap_types,
+                            values=design.leaf_values_per_cycle if storage != "ddr" else None,
+                            port_bits=design.ddr_port_bits, clock_mhz=clock_mhz)

@@ -1,4 +1,4 @@
-"""The structure of the ERT kernel that ``hls_kernels/ert_v2`` emits for a model and design, as
+"""The structure of the ERT kernel that ``hls_kernels/ert`` emits for a model and design, as
 the cost model prices it: its capacity, memories (element width, depth, banks, storage), ports
 (width, bundle, burst, outstanding reads), loops (trip count, schedule), datapath instances and
 the widths of its intermediates.

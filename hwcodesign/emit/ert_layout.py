@@ -34,6 +34,7 @@ from ..bitwidth import container_bits, index_bits, signed_bits
 from ..errors import ExportError
 from ..quantize.ert_widths import DatapathWidths, fixed_datapath_widths
 from ..quantize.fixed_ert import FixedERT
+from .tree_padding import lane_major
 
 MODEL_MAGIC, ROWS_MAGIC = b"HWCMODL2", b"HWCROWS2"
 #: a model memory of at most this many bits per bank is bound to LUTRAM (distributed RAM)
@@ -96,6 +97,27 @@ class KernelLayout:
     per_leaf: bool = False
     widths: DatapathWidths | None = None        # the intermediates' widths
     recip_bits: int = 0                         # the model's reciprocal (unsigned)
+
+    def to_dict(self) -> dict:
+        """The layout as plain data (hwcodesign.yaml's ``layout``; :meth:`from_dict` reads it)."""
+        out = {f: getattr(self, f) for f in self.__dataclass_fields__ if f != "widths"}
+        out["types"] = {k: [int(b), bool(s)] for k, (b, s) in self.types.items()}
+        out["widths"] = self.widths.to_dict() if self.widths else None
+        out["id"], out["model_words"] = self.layout_id, self.model_words
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict) -> KernelLayout:
+        """The layout :meth:`to_dict` wrote (ExportError when it is not one)."""
+        try:
+            values = {f: data[f] for f in cls.__dataclass_fields__ if f != "widths"}
+            values["types"] = {k: (int(b), bool(s)) for k, (b, s) in data["types"].items()}
+            lay = cls(**values, widths=DatapathWidths(**data["widths"]))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ExportError(f"not a kernel layout ({exc})") from None
+        if lay.layout_id != data.get("id"):
+            raise ExportError("the kernel layout's id does not match its contents")
+        return lay
 
     # -- sizes ------------------------------------------------------------------------------
     @property
@@ -293,16 +315,6 @@ def layout_of(fixed: FixedERT, kind: str, leaf_storage: str, lanes: int, *,
 # memory contents
 
 
-def _lane_major(values: np.ndarray, lanes: int, groups: int, fill=0) -> np.ndarray:
-    """Per-tree values (T, ...) as (lanes, groups, ...): tree t at [t % L, t // L], padded
-    with ``fill``."""
-    t = len(values)
-    out = np.full((groups * lanes,) + values.shape[1:], fill, dtype=np.int64)
-    out[:t] = values
-    out = out.reshape((groups, lanes) + values.shape[1:])
-    return np.moveaxis(out, 1, 0)
-
-
 def cascade_table(lay: KernelLayout, fixed: FixedERT) -> np.ndarray:
     """(C, 7) the CASCADE table: trees, groups, depth, pool, shift, size and slots of each
     cascade (shift: leaf_shift, or DL's decode_shift; size: VQ codewords K_c, DL atoms, DDR the
@@ -335,19 +347,19 @@ def memory_contents(lay: KernelLayout, fixed: FixedERT) -> dict[str, dict[str, n
         pool[:, ci, :p] = [cas.anchor_idx, cas.deltas_q[:, 0], cas.deltas_q[:, 1]]
         for k, values in enumerate((cas.split_idx[:, :, 0], cas.split_idx[:, :, 1],
                                     cas.thresh_q)):
-            split[k, :, ci, :, :sc] = _lane_major(values, lanes, g)
+            split[k, :, ci, :, :sc] = lane_major(values, lanes, g)
     out["POOL"] = {f: pool[k].reshape(1, -1, 1) for k, f in enumerate(("anchor", "dx", "dy"))}
     out["SPLIT"] = {f: split[k].reshape(lanes, -1, 1) for k, f in enumerate("abt")}
     per_row = np.zeros((lanes, c_n, g, lv), np.int64)
     if lay.kind == "rom":
         words = np.zeros((lanes, c_n, g, lv, lay.words_per_row * lay.values_per_word), np.int64)
         for ci, cas in enumerate(fixed.cascades):
-            words[:, ci, :, :1 << cas.depth, :lay.n_values] = _lane_major(cas.leaves_q, lanes, g)
+            words[:, ci, :, :1 << cas.depth, :lay.n_values] = lane_major(cas.leaves_q, lanes, g)
         out["LEAF"] = {"v": words.reshape(lanes, -1, lay.values_per_word)}
     if lay.kind in ("rom", "ddr") and lay.per_leaf:
         exps = per_row.copy()
         for ci, cas in enumerate(fixed.cascades):
-            exps[:, ci, :, :1 << cas.depth] = _lane_major(cas.leaf_exp, lanes, g)
+            exps[:, ci, :, :1 << cas.depth] = lane_major(cas.leaf_exp, lanes, g)
         out["LEAF_EXP"] = {"e": exps.reshape(lanes, -1, 1)}
     if lay.kind == "vq":
         out.update(_vq_contents(lay, fixed))
@@ -363,7 +375,7 @@ def _vq_contents(lay: KernelLayout, fixed: FixedERT) -> dict:
     exps = np.zeros((lay.n_cascades, k_max), np.int64)
     for ci, cas in enumerate(fixed.cascades):
         cb = cas.codebook
-        code[:, ci, :, :1 << cas.depth] = _lane_major(cb.index, lanes, g, fill=cb.size)
+        code[:, ci, :, :1 << cas.depth] = lane_major(cb.index, lanes, g, fill=cb.size)
         book[ci, :cb.size, :lay.n_values] = cb.codebook_q
         if cb.codeword_exp is not None:
             exps[ci, :cb.size] = cb.codeword_exp
@@ -381,8 +393,8 @@ def _dl_contents(lay: KernelLayout, fixed: FixedERT) -> dict:
     dictionary = np.zeros((lay.n_cascades, lay.n_values, lay.atoms), np.int64)
     for ci, cas in enumerate(fixed.cascades):
         cb, lv = cas.codebook, 1 << cas.depth
-        coef[:, ci, :, :lv, :cb.nonzeros] = _lane_major(cb.codes_q, lanes, g)
-        atom[:, ci, :, :lv, :cb.nonzeros] = _lane_major(cb.atom_idx, lanes, g)
+        coef[:, ci, :, :lv, :cb.nonzeros] = lane_major(cb.codes_q, lanes, g)
+        atom[:, ci, :, :lv, :cb.nonzeros] = lane_major(cb.atom_idx, lanes, g)
         dictionary[ci, :, :cb.size] = cb.atoms_q
     return {"DL_CODE": {"c": coef.reshape(lanes, -1, a), "a": atom.reshape(lanes, -1, a)},
             "DICTIONARY": {"a": dictionary.reshape(1, -1, 1)}}

@@ -1,156 +1,132 @@
 """The HLS emit stage of the fixed-point ERT: a Vitis HLS project that computes, bit for bit,
 what :func:`hwcodesign.verify.ert_emulator.emulate` computes.
 
-:func:`export_hls` fills the hand-written templates of ``hls_kernels/ert/`` (``{{name}}``
-placeholders, no template engine) and writes, atomically::
+:func:`export_hls` fills the templates of ``hls_kernels/ert/`` (``{{name}}`` placeholders, no
+template engine) and writes, atomically::
 
-    <out>/firmware/<name>.cpp, <name>.h, <name>_data.h, fixed_point.h
+    <out>/firmware/<name>.cpp, <name>.h, fixed_point.h, ert_ops.h
     <out>/tb/<name>_tb.cpp
-    <out>/tb_data/faces.bin, expected.bin (and leaves.bin for leaf_storage 'ddr')
+    <out>/tb_data/model.bin, faces.bin, expected.bin (and leaves.bin for leaf_storage 'ddr')
     <out>/build.tcl, README.md, hwcodesign.yaml, .hwcodesign-export (the marker)
 
-The binary files of ``tb_data/`` are :mod:`.tb_data`'s; what every HLS export shares
-(templates, C text, argument checks, the atomic write) is :mod:`.hls_project`'s.
+The kernel holds no model constants: its memories are RAMs that a ``COMMAND_LOAD`` call fills
+from the model image ``tb_data/model.bin`` (:mod:`.ert_layout`); the binary files of
+``tb_data/`` are :mod:`.tb_data`'s and :mod:`.ert_layout`'s, what every HLS export shares
+(templates, C text, argument checks, the atomic write) :mod:`.hls_project`'s.
 """
 
 from __future__ import annotations
 
 import os
-import re
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 
-from .. import __version__
-from ..bitwidth import container_bytes, index_bits, signed_bits
+from ..bitwidth import container_bits
 from ..errors import ConfigError, ExportError
 from ..quantize.fixed_ert import FixedERT
-from .hls_project import (
-    MARKER,
-    YamlDumper,
-    ap_int_type,
-    c_init,
-    check_project_args,
-    check_target,
-    clock_period_ns,
-    clock_period_text,
-    fill,
-    int_type,
-    merge,
-    publish,
-    template,
-    typedefs,
-    yaml_safe,
+from .ert_layout import layout_of, model_file, model_image, rows_file
+from .hls_ert_docs import build_tcl, config_yaml, readme
+from .hls_ert_files import header, host_program, kernel, testbench
+from .hls_ert_parts import (
+    DDR_PORT_BITS,
+    DEFAULT_STEPS,
+    FLOWS,
+    KERNEL_NAMES,
+    LEAF_STORAGES,
+    MARKER_TEXT,
+    ErtExport,
+    T,
+    codebook_method,
+    kernel_identifier,
+    leaf_kind,
+    shared_header,
 )
-from .identifiers import c_comment, c_identifier, c_string_literal
-from .tb_data import check_faces, default_tb_faces, write_faces, write_landmarks, write_leaves
-from .tree_padding import pad_trees, padded_cascade, padded_trees
-
-LEAF_STORAGES = ("bram", "uram", "ddr")
-DEFAULT_STEPS = ("csim", "csynth")
-#: Names the generated kernel, testbench and C driver define beside the top function: a top
-#: function of one of these names would clash with them (c_identifier appends ``_id``).
-KERNEL_NAMES = frozenset("""
-    cascade similarity accumulate leaf_sum_t shift_leaf Box Reader put_u32 fail leaf_table
-    free_leaf_table HUGE_PAGE
-    hwc_predict hwc_set_leaves hwc_n_landmarks shape_t fq_t delta_t leaf_t thresh_t
-    pool_idx_t landmark_idx_t leaf_exp_t codeword_idx_t atom_idx_t atom_t
-""".split())
+from .hls_project import MARKER, check_project_args, check_target, fill, publish
+from .tb_data import check_faces, default_tb_faces, write_faces, write_landmarks
 
 
-# ---------------------------------------------------------------------------------------------
-# C text
+def export_hls(fixed: FixedERT, out_dir: str | os.PathLike, *, name: str = "ert_predictor",
+               trees_in_parallel: int = 1, leaf_storage: str = "bram",
+               values_per_word: int | None = None, ddr_port_bits: int = 128,
+               ap_types: bool = False, flow: str = "vitis", part: str = "xczu9eg-ffvb1156-2-e",
+               clock_mhz: float = 300.0, tb_faces: list | None = None,
+               extra_config: dict | None = None, expected=None) -> Path:
+    """Write a Vitis HLS project of ``fixed`` to ``out_dir`` and return its path.
+
+    - ``name``: any string; the top function and file names use :func:`kernel_identifier`.
+    - ``trees_in_parallel``: tree lanes, 1 .. trees per cascade.
+    - ``leaf_storage``: ``"bram"`` / ``"uram"`` (on-chip RAMs loaded with the model) or
+      ``"ddr"`` (leaf rows behind an m_axi port of ``ddr_port_bits`` bits,
+      ``tb_data/leaves.bin``).
+    - ``values_per_word``: leaf values of one on-chip leaf word (default: as many as a 72-bit
+      URAM word holds, at most 2N); with ``ddr`` the port word's, which it must then equal.
+    - ``ap_types``: storage and intermediate types as ``ap_int<W>`` / ``ap_uint<W>`` at their
+      widths instead of ``<cstdint>`` types (needs ``ap_int.h`` to compile).
+    - ``flow``: ``"vitis"`` (a kernel ``.xo`` for XRT) or ``"vivado"`` (an IP catalog core).
+    - ``part``, ``clock_mhz``: the target of ``build.tcl``.
+    - ``tb_faces``: the testbench's (uint8 grey image, (B, 4) boxes) pairs; default
+      :func:`default_tb_faces`.
+    - ``expected``: the emulator's landmarks (F, N, 2) int32 for those faces.  The verify stage
+      computes them: use :func:`hwcodesign.pipeline.export_verified`.
+    - ``extra_config``: merged into ``hwcodesign.yaml`` (new keys and sub-keys only).
+
+    The project is written to a temporary folder beside ``out_dir`` and renamed into place: an
+    existing export there is replaced, any other non-empty folder is refused (ExportError).
+    Bad arguments raise ConfigError, an unexportable model or spec ExportError.
+    """
+    _check_args(fixed, name, trees_in_parallel, leaf_storage, values_per_word, ddr_port_bits,
+                ap_types, flow, part, clock_mhz, extra_config)
+    out = Path(out_dir)
+    if out.name in ("", ".", ".."):
+        raise ConfigError(f"out_dir {str(out_dir)!r} must name a folder")
+    out = out.parent.resolve() / out.name
+    check_target(out)
+    faces = default_tb_faces() if tb_faces is None else check_faces(tb_faces)
+    n_faces = sum(len(b) for _, b in faces)
+    expected = np.asarray(expected) if expected is not None else None
+    if expected is None or expected.shape != (n_faces, fixed.n_landmarks, 2) \
+            or expected.dtype != np.int32:
+        got = "nothing" if expected is None else f"{expected.dtype} {expected.shape}"
+        raise ExportError(f"export_hls needs the emulator's int32 landmarks for the "
+                          f"{n_faces} testbench faces as expected=, got {got}")
+    layout = layout_of(fixed, leaf_kind(fixed, leaf_storage), leaf_storage,
+                                  int(trees_in_parallel), values_per_word=values_per_word,
+                                  port_bits=int(ddr_port_bits), ap_types=bool(ap_types))
+    export = ErtExport(fixed, kernel_identifier(name), name, layout, flow, part, float(clock_mhz),
+                     faces, expected)
+    publish(out, render_files(export, extra_config))
+    return out
 
 
-def _banner(prefix: str, title: str, model_text: str) -> str:
-    lines = [f"{title}", f"Generated by hwcodesign {__version__}; model: {model_text}.",
-             "Do not edit: re-export instead (hwcodesign.emit.export_hls)."]
-    return "\n".join(f"{prefix} {c_comment(line, 300)}" for line in lines)
 
 
-def _types(fixed: FixedERT, ap_types: bool) -> dict[str, tuple[int, bool]]:
-    """Storage type name -> (bits, signed)."""
-    spec = fixed.spec
-    pool = max(c.feature_pool_size for c in fixed.cascades)
-    return {
-        "shape_t": (spec.shape_bits, True),
-        "fq_t": (signed_bits(fixed.fq), True),
-        "delta_t": (spec.delta_bits, True),
-        "leaf_t": (spec.leaf_bits, True),
-        "thresh_t": (spec.threshold_bits, True),
-        "pool_idx_t": (index_bits(pool), False),
-        "landmark_idx_t": (index_bits(fixed.n_landmarks), False),
-        **({"leaf_exp_t": (spec.leaf_exponent_bits, False)} if _has_exps(fixed) else {}),
-        **_codebook_types(fixed),
+def render_files(e: ErtExport, extra_config: dict | None) -> dict:
+    """Relative path -> text or bytes of every file of the export."""
+    ident, lay = e.ident, e.layout
+    files: dict[str, str | bytes] = {
+        f"firmware/{ident}.h": header(e),
+        f"firmware/{ident}.cpp": kernel(e),
+        "firmware/fixed_point.h": shared_header("fixed_point.h"),
+        "firmware/ert_ops.h": shared_header("ert_ops.h"),
+        f"tb/{ident}_tb.cpp": testbench(e),
+        "tb_data/model.bin": model_file(lay, model_image(lay, e.fixed)),
+        "tb_data/faces.bin": write_faces(e.faces),
+        "tb_data/expected.bin": write_landmarks(e.expected),
     }
+    if e.flow == "vitis":
+        files[f"host/{ident}_host.cpp"] = host_program(e)
+    if e.ddr:
+        files["tb_data/leaves.bin"] = rows_file(lay, e.fixed)
+    files["build.tcl"] = build_tcl(e)
+    files["README.md"] = readme(e)
+    files["hwcodesign.yaml"] = config_yaml(e, extra_config)
+    files[MARKER] = MARKER_TEXT
+    return files
 
 
-def codebook_method(fixed: FixedERT) -> str | None:
-    """``"vq"`` or ``"dl"`` when every cascade's leaves are codes of that kind, None for plain
-    leaves (ExportError for a mix, which the kernel has no form of)."""
-    methods = {None if c.codebook is None else c.codebook.method for c in fixed.cascades}
-    if len(methods) > 1:
-        raise ExportError("the cascades mix plain and codebook leaves; the kernel needs one "
-                          "kind for all of them")
-    return methods.pop()
-
-
-def _codebook_types(fixed: FixedERT) -> dict[str, tuple[int, bool]]:
-    """The leaf-codebook storage types (leaf_t then holds codewords or DL coefficients)."""
-    spec, method = fixed.spec, codebook_method(fixed)
-    if method == "vq":
-        words = max(c.codebook.size + 1 for c in fixed.cascades)  # + the padding trees' zero
-        return {"leaf_t": (spec.codeword_bits, True),
-                "codeword_idx_t": (index_bits(words), False)}
-    if method == "dl":
-        atoms = max(c.codebook.size for c in fixed.cascades)
-        return {"leaf_t": (spec.code_bits, True), "atom_t": (spec.atom_bits, True),
-                "atom_idx_t": (index_bits(atoms), False)}
-    return {}
-
-
-def _has_exps(fixed: FixedERT) -> bool:
-    """Whether the leaves carry per-leaf shifts (``per_leaf`` leaf scales)."""
-    return any(c.leaf_exp is not None for c in fixed.cascades)
-
-
-_TYPE_DOC = {
-    "shape_t": "landmark coordinates, Q SHAPE_FRAC (mean shape, current shape)",
-    "fq_t": "centred mean shape, Q MEAN_FRAC",
-    "delta_t": "feature-pool offsets, Q DELTA_FRAC",
-    "leaf_t": "leaf values, Q of each cascade's leaf fraction",
-    "thresh_t": "split thresholds, integer pixel differences",
-    "pool_idx_t": "index into a cascade's feature pool",
-    "landmark_idx_t": "index of a landmark",
-    "leaf_exp_t": "per-leaf left shift to the cascade's leaf fraction",
-    "codeword_idx_t": "a VQ leaf: the index of its codeword",
-    "atom_t": "DL dictionary entries, Q of each cascade's atom fraction",
-    "atom_idx_t": "index of a DL atom in its cascade's dictionary",
-}
-#: what leaf_t holds with leaf codebooks
-_LEAF_T_DOC = {"vq": "VQ codewords, Q of each cascade's codeword fraction",
-               "dl": "DL leaf coefficients, Q of each cascade's code fraction"}
-
-
-def _typedefs(types: dict, ap_types: bool, method: str | None = None) -> str:
-    docs = dict(_TYPE_DOC, **({"leaf_t": _LEAF_T_DOC[method]} if method else {}))
-    return typedefs([(name, _c_type(bits, signed, ap_types), f"{bits} bits: {docs[name]}")
-                     for name, (bits, signed) in types.items()], 30)
-
-
-def _c_type(bits: int, signed: bool, ap_types: bool) -> str:
-    """A storage type: ``ap_int``/``ap_uint`` at its width, or the narrowest <cstdint> type."""
-    return ap_int_type(bits, signed) if ap_types else int_type(bits, signed)
-
-
-# ---------------------------------------------------------------------------------------------
-# the export
-
-
-def _check_args(fixed, name, trees_in_parallel, leaf_storage, ap_types, part, clock_mhz,
-                extra_config):
+def _check_args(fixed, name, trees_in_parallel, leaf_storage, values_per_word, port_bits,
+                ap_types, flow, part, clock_mhz, extra_config):
     if not isinstance(fixed, FixedERT):
         raise ExportError(f"export_hls needs a FixedERT (hwcodesign.quantize.quantize_ert), got "
                           f"{type(fixed).__name__}")
@@ -167,12 +143,30 @@ def _check_args(fixed, name, trees_in_parallel, leaf_storage, ap_types, part, cl
     if leaf_storage not in LEAF_STORAGES:
         raise ConfigError(f"leaf_storage must be one of {', '.join(LEAF_STORAGES)}, got "
                           f"{leaf_storage!r}")
+    n_values = 2 * fixed.n_landmarks
+    if values_per_word is not None and (
+            isinstance(values_per_word, bool) or not isinstance(values_per_word, (int, np.integer))
+            or not 1 <= int(values_per_word) <= n_values):
+        raise ConfigError(f"values_per_word must be an integer in [1, {n_values}] (2N) or "
+                          f"None, got {values_per_word!r}")
+    if port_bits not in DDR_PORT_BITS or isinstance(port_bits, bool):
+        raise ConfigError(f"ddr_port_bits must be one of {', '.join(map(str, DDR_PORT_BITS))}, "
+                          f"got {port_bits!r}")
     if not isinstance(ap_types, (bool, np.bool_)):
         raise ConfigError(f"ap_types must be True or False, got {ap_types!r}")
+    if flow not in FLOWS:
+        raise ConfigError(f"flow must be one of {', '.join(FLOWS)}, got {flow!r}")
     check_project_args(part, clock_mhz, extra_config)
     if leaf_storage == "ddr" and codebook_method(fixed):
         raise ExportError("leaf codebooks are kept on chip: export them with leaf_storage "
                           "'bram' or 'uram', not 'ddr'")
+    if leaf_storage == "ddr" and container_bits(fixed.spec.leaf_bits) > port_bits:
+        raise ConfigError(f"ddr_port_bits = {port_bits} is narrower than one "
+                          f"{container_bits(fixed.spec.leaf_bits)}-bit leaf value")
+    _check_shifts(fixed)
+
+
+def _check_shifts(fixed: FixedERT) -> None:
     spec = fixed.spec
     shifts = {
         "shape_frac + recip_frac - coef_frac (the similarity shift)":
@@ -189,496 +183,32 @@ def _check_args(fixed, name, trees_in_parallel, leaf_storage, ap_types, part, cl
                               "arithmetic shifts) need it in 0..63")
 
 
-#: The folders of ``hls_kernels/ert/leaves/`` with the per-leaf shift templates of plain leaves
-#: (rom and ddr) and of VQ codewords.
-_PLAIN_SHIFTS, _VQ_SHIFTS = "ert/leaves/plain_shifts", "ert/leaves/vq_shifts"
+def xrt_stub_binding(identifier: str, ddr: bool) -> str:
+    """The binding (``hls_kernels/ert/xrt_stub_bind.cpp.tmpl``) of ``hls_kernels/xrt_stub``'s
+    kernel calls to the kernel ``identifier``, for running the generated host program on a CPU
+    (:func:`hwcodesign.verify.csim.run_host_program`)."""
+    ns = f"{identifier}_model"
+    return fill(f"{T}/xrt_stub_bind.cpp.tmpl", {
+        "name": identifier, "n_args": 11 if ddr else 10,
+        "leaves": fill(f"{T}/leaves_port/stub_arg.inc.tmpl", {"ns": ns}) if ddr else ""})
 
 
-def leaf_kind(fixed: FixedERT, leaf_storage: str) -> str:
-    """How the kernel reads the leaves, the folder of ``hls_kernels/ert/leaves/`` whose
-    templates it is built from: ``"rom"`` (plain leaves in on-chip ROMs), ``"ddr"`` (plain
-    leaves behind the ``leaves`` port), ``"vq"`` or ``"dl"`` (leaf codebooks, on chip)."""
-    return codebook_method(fixed) or ("ddr" if leaf_storage == "ddr" else "rom")
-
-
-def _shift_templates(cas) -> str | None:
-    """The folder of a cascade's per-leaf shift templates, None when its leaves have none."""
-    if cas.codebook is None:
-        return _PLAIN_SHIFTS if cas.leaf_exp is not None else None
-    if cas.codebook.method == "vq" and cas.codebook.codeword_exp is not None:
-        return _VQ_SHIFTS
-    return None
-
-
-def _cascade_values(i: int, cas, split_idx, thresh_q, factor: int) -> dict:
-    """The placeholders every cascade template shares: cascade i's sizes and its feature pool
-    and (padded) splits as C initializers, with ``pool_and_splits`` filled from them."""
-    values = {"i": i, "trees": cas.n_trees, "depth": cas.depth, "pool": cas.feature_pool_size,
-              "kernel_trees": len(split_idx), "extra_trees": len(split_idx) - cas.n_trees,
-              "trees_in_parallel": factor,
-              "anchor": c_init(np.asarray(cas.anchor_idx)),
-              "delta_x": c_init(np.asarray(cas.deltas_q[:, 0])),
-              "delta_y": c_init(np.asarray(cas.deltas_q[:, 1])),
-              "split_a": c_init(np.asarray(split_idx[:, :, 0])),
-              "split_b": c_init(np.asarray(split_idx[:, :, 1])),
-              "thresh": c_init(np.asarray(thresh_q))}
-    values["pool_and_splits"] = fill("ert/pool_and_splits.inc.tmpl", values)
-    return values
-
-
-def _cascade_data(i: int, cas, kind: str, offset: int, factor: int) -> str:
-    """Cascade i's section of the data header (``ert/leaves/<kind>/cascade_data.tmpl``)."""
-    code, shifts = cas.codebook, _shift_templates(cas)
-    if code is None:
-        split_idx, thresh_q, leaves_q, leaf_exp = padded_cascade(cas, factor)
-        values = _cascade_values(i, cas, split_idx, thresh_q, factor)
-        values.update(leaf_frac=cas.leaf_frac, leaf_shift=cas.leaf_shift,
-                      sum_bits=cas.leaf_sum_bits, leaf_offset=offset,
-                      n_values=cas.leaves_q.shape[2],
-                      leaves=c_init(np.asarray(leaves_q)) if kind == "rom" else "",
-                      leaf_exp=c_init(np.asarray(leaf_exp)) if shifts else "")
-        note = "ert/leaves/padding_note_plain.inc.tmpl"
-    else:
-        values = _cascade_values(i, cas, pad_trees(cas.split_idx, factor),
-                                 pad_trees(cas.thresh_q, factor), factor)
-        values.update(_codebook_data_values(cas, values["extra_trees"] > 0, factor))
-        note = "ert/leaves/padding_note_codebook.inc.tmpl"
-    values["padding_note"] = fill(note, values) if values["extra_trees"] else ""
-    values["shifts_data"] = fill(f"{shifts}/data.inc.tmpl", values) if shifts else ""
-    return fill(f"ert/leaves/{kind}/cascade_data.tmpl", values)
-
-
-def _codebook_data_values(cas, padded: bool, factor: int) -> dict:
-    """The placeholders of a VQ or DL cascade's data: its codebook's sizes and fractions and
-    its codes, codewords or dictionary as C initializers."""
-    code = cas.codebook
-    if code.method == "vq":
-        words, exps = code.codebook_q, code.codeword_exp
-        if padded:   # the padding trees' leaves point at a zero codeword
-            words = np.concatenate([words, np.zeros((1, words.shape[1]), words.dtype)])
-            exps = None if exps is None else np.concatenate([exps, np.zeros(1, exps.dtype)])
-        return {"codebook_size": code.size, "codewords": len(words),
-                "leaf_frac": cas.leaf_frac, "leaf_shift": cas.leaf_shift,
-                "sum_bits": cas.leaf_sum_bits, "n_values": words.shape[1],
-                "leaf_code": c_init(np.asarray(pad_trees(code.index, factor, code.size))),
-                "codebook": c_init(np.asarray(words)),
-                "codeword_exp": "" if exps is None else c_init(np.asarray(exps))}
-    return {"atoms": code.size, "nonzeros": code.nonzeros, "code_frac": code.code_frac,
-            "atom_frac": code.atom_frac, "decode_shift": code.decode_shift,
-            "sum_bits": code.code_sum_bits,
-            "code_atom": c_init(np.asarray(pad_trees(code.atom_idx, factor))),
-            "code": c_init(np.asarray(pad_trees(code.codes_q, factor))),
-            "dictionary": c_init(np.asarray(code.atoms_q))}
-
-
-def _cascade_call(i: int, cas, kind: str, storage: str, factor: int) -> str:
-    """The top function's call of cascade i with the pragmas of its memories
-    (``ert/leaves/<kind>/cascade_call.tmpl``)."""
-    shifts = _shift_templates(cas)
-    values = {"i": i, "trees": cas.n_trees, "depth": cas.depth, "pool": cas.feature_pool_size,
-              "storage": storage, "trees_in_parallel": factor}
-    code = cas.codebook
-    if code is not None and code.method == "vq":
-        values["codebook_size"] = code.size
-    elif code is not None:
-        values.update(atoms=code.size, nonzeros=code.nonzeros)
-    values["shifts_arg"] = fill(f"{shifts}/arg.inc.tmpl", values) if shifts else ""
-    # the shifts of plain leaves are per tree, partitioned like the leaves; a VQ codeword's
-    # are per codeword
-    values["shifts_partition"] = (fill(f"{shifts}/partition.inc.tmpl", values)
-                                  if shifts == _PLAIN_SHIFTS else "")
-    values["partitions"] = (fill(f"ert/leaves/{kind}/partitions.inc.tmpl", values)
-                            if factor > 1 else "")
-    values["shared_rom_note"] = (fill("ert/leaves/vq/shared_rom_note.inc.tmpl")
-                                 if kind == "vq" and factor > 2 else "")
-    return fill(f"ert/leaves/{kind}/cascade_call.tmpl", values)
-
-
-def _leaf_access(fixed: FixedERT, kind: str) -> dict:
-    """The cascade template's leaf parameters and step 3b (``ert/leaf_sum.inc.tmpl``, or
-    ``ert/leaves/dl/leaf_sum.inc.tmpl`` for DL leaves) with its leaf reads, from the
-    fragments of ``ert/leaves/<kind>/``."""
-    folder = f"ert/leaves/{kind}"
-    values = {"leaf_tparam": fill(f"{folder}/template_params.inc.tmpl"),
-              "leaf_param": fill(f"{folder}/params.inc.tmpl"), "exp_param": ""}
-    if kind == "dl":
-        values["leaf_step"] = fill(f"{folder}/leaf_sum.inc.tmpl")
-        return values
-    shifted = _has_exps(fixed)
-    if shifted:
-        values["exp_param"] = fill(f"{_VQ_SHIFTS if kind == 'vq' else _PLAIN_SHIFTS}"
-                                   "/params.inc.tmpl")
-    values["leaf_row"] = fill(f"{folder}/row.inc.tmpl")
-    values["leaf_term"] = fill(f"{folder}/{'term_shifted' if shifted else 'term'}.inc.tmpl")
-    values["leaf_step"] = fill("ert/leaf_sum.inc.tmpl", values)
-    return values
-
-
-def _model_text(name: str, fixed: FixedERT) -> str:
-    return (f"{c_string_literal(name)}, {fixed.n_landmarks} landmarks, "
-            f"{fixed.n_cascades} cascades")
-
-
-_STORAGE_NOTES = {
-    "bram": "leaves in on-chip ROMs: `static const` arrays, `BIND_STORAGE type=rom_2p impl=bram`",
-    "uram": "leaves in on-chip ROMs: `static const` arrays, `BIND_STORAGE type=rom_2p impl=uram`",
-    "ddr": "leaves in device memory behind the m_axi port `leaves` (bundle gmem1); the host "
-           "loads `tb_data/leaves.bin` there",
-}
-
-
-@dataclass
-class _Export:
-    """Everything the files of one export are rendered from."""
-
-    fixed: FixedERT
-    ident: str
-    name: str
-    factor: int
-    storage: str
-    ap_types: bool
-    part: str
-    clock_mhz: float
-    faces: list
-    expected: np.ndarray
-
-    @property
-    def spec(self):
-        return self.fixed.spec
-
-    @property
-    def ddr(self) -> bool:
-        return self.storage == "ddr"
-
-    @property
-    def ns(self) -> str:
-        return _namespace(self.ident)
-
-    @property
-    def leaf_kind(self) -> str:
-        return leaf_kind(self.fixed, self.storage)
-
-    @property
-    def offsets(self) -> list[int]:
-        """First leaf of each cascade in the flat (padded) leaf table, and the total."""
-        sizes = [padded_trees(c.n_trees, self.factor) * c.leaves_q[0].size
-                 for c in self.fixed.cascades]
-        return [int(v) for v in np.cumsum([0] + sizes)]
-
-    @property
-    def types(self) -> dict:
-        return _types(self.fixed, self.ap_types)
-
-    @property
-    def type_note(self) -> str:
-        return ("ap_int/ap_uint at the spec's widths" if self.ap_types
-                else "the narrowest <cstdint> types that hold the spec's widths")
-
-    def banner(self, prefix: str, title: str) -> str:
-        return _banner(prefix, title, _model_text(self.name, self.fixed))
-
-    def common(self) -> dict:
-        return {"name": self.ident, "ns": self.ns, "guard": self.ident.upper(),
-                "name_literal": c_string_literal(self.name), "trees_in_parallel": self.factor,
-                "acc_overflow": self.spec.acc_overflow,
-                "leaves_param": (fill("ert/leaves_port/param.inc.tmpl", {"ns": self.ns})
-                                 if self.ddr else "")}
-
-
-def _namespace(identifier: str) -> str:
-    """The C++ namespace of a kernel's types and constants."""
-    return f"{identifier}_model"
-
-
-def _spec_values(e: _Export) -> dict:
-    """The kernel header's sizes and spec constants."""
-    spec, fixed = e.spec, e.fixed
-    return {"n_landmarks": fixed.n_landmarks, "n_cascades": fixed.n_cascades,
-            "shape_bits": spec.shape_bits, "shape_frac": spec.shape_frac,
-            "mean_frac": spec.mean_frac, "coef_bits": spec.coef_bits,
-            "coef_frac": spec.coef_frac, "recip_frac": spec.recip_frac,
-            "delta_bits": spec.delta_bits, "delta_frac": spec.delta_frac,
-            "leaf_bits": spec.leaf_bits, "threshold_bits": spec.threshold_bits,
-            "out_frac": spec.out_frac,
-            "acc_saturate": "true" if spec.acc_overflow == "saturate" else "false",
-            "recip": fixed.recip, "recip_bits": fixed.recip_bits}
-
-
-def _header(e: _Export) -> str:
-    includes = "ap_int" if e.ap_types else "cstdint"
-    return fill("ert/kernel.h.tmpl", {
-        **e.common(), **_spec_values(e),
-        "banner": e.banner("//", f"{e.ident}.h: top-level signature"),
-        "includes": fill(f"ert/includes_{includes}.inc.tmpl"),
-        "type_note": e.type_note,
-        "typedefs": _typedefs(e.types, e.ap_types, codebook_method(e.fixed)),
-        "leaf_words_constant": (fill("ert/leaves_port/leaf_words.inc.tmpl",
-                                     {"leaf_words": e.offsets[-1]}) if e.ddr else ""),
-        "leaves_doc": fill("ert/leaves_port/doc.inc.tmpl") if e.ddr else "",
-    })
-
-
-def _data(e: _Export) -> str:
-    offsets = e.offsets
-    cascades = "".join(_cascade_data(i, c, e.leaf_kind, offsets[i], e.factor)
-                       for i, c in enumerate(e.fixed.cascades))
-    return fill("ert/data.h.tmpl", {
-        **e.common(), "banner": e.banner("//", f"{e.ident}_data.h: model constants"),
-        "leaves_note": fill("ert/leaves_port/data_note.inc.tmpl") if e.ddr else "",
-        "mean": c_init(e.fixed.mean_q.reshape(-1)),
-        "fq_x": c_init(e.fixed.fq[:, 0]), "fq_y": c_init(e.fixed.fq[:, 1]),
-        "cascades": cascades,
-    })
-
-
-def _kernel(e: _Export) -> str:
-    includes = "ap_int" if e.ap_types else "cstdint"
-    return fill("ert/kernel.cpp.tmpl", {
-        **e.common(), **_leaf_access(e.fixed, e.leaf_kind),
-        "banner": e.banner("//", f"{e.ident}.cpp: the kernel"),
-        "leaf_sum_type": fill(f"ert/leaf_sum_t_{includes}.inc.tmpl"),
-        "leaf_of_partition": (fill("ert/leaf_of_partition.inc.tmpl", e.common())
-                              if e.factor > 1 else ""),
-        "image_depth": max(1, max(im.size for im, _ in e.faces)),
-        "leaves_pragma": (fill("ert/leaves_port/pragma.inc.tmpl",
-                               {"leaf_words": e.offsets[-1]}) if e.ddr else ""),
-        "cascade_calls": "".join(_cascade_call(i, c, e.leaf_kind, e.storage, e.factor)
-                                 for i, c in enumerate(e.fixed.cascades)),
-    })
-
-
-def _testbench(e: _Export) -> str:
-    return fill("ert/tb.cpp.tmpl", {
-        **e.common(), "banner": e.banner("//", f"{e.ident}_tb.cpp: testbench"),
-        "leaves_layout": fill("ert/leaves_port/tb_layout.inc.tmpl") if e.ddr else "",
-        "leaves_load": fill("ert/leaves_port/tb_load.tmpl") if e.ddr else "",
-        "leaves_arg": fill("ert/leaves_port/tb_arg.inc.tmpl") if e.ddr else "",
-    })
-
-
-def c_driver(identifier: str, ddr: bool) -> str:
+def c_driver(identifier: str, ddr: bool, leaf_value_bytes: int = 2) -> str:
     """The C driver (``hls_kernels/ert/capi.cpp.tmpl``) that
-    :func:`hwcodesign.verify.csim.build_library` compiles beside the kernel of the export
-    whose top function is ``identifier``: ``hwc_predict``, which passes the table that
-    ``hwc_set_leaves`` copied to the kernel's leaves port when ``ddr`` (leaf_storage 'ddr')."""
-    return fill("ert/capi.cpp.tmpl", {
-        "name": identifier, "ns": _namespace(identifier),
-        "leaves_arg": fill("ert/leaves_port/capi_arg.inc.tmpl") if ddr else ""})
+    :func:`hwcodesign.verify.csim.build_library` compiles beside the kernel of the export whose
+    top function is ``identifier``: ``hwc_load`` (COMMAND_LOAD with a model image),
+    ``hwc_set_leaves`` (the leaf rows of leaf_storage 'ddr', ``leaf_value_bytes`` each),
+    ``hwc_predict`` and ``hwc_counters``."""
+    ns = f"{identifier}_model"
+    port = f"{T}/leaves_port"
+    return fill(f"{T}/capi.cpp.tmpl", {
+        "name": identifier, "ns": ns, "leaf_value_bytes": leaf_value_bytes,
+        "leaves_null": fill(f"{port}/null.inc.tmpl") if ddr else "",
+        "leaves_arg": fill(f"{port}/capi_arg.inc.tmpl", {"ns": ns}) if ddr else "",
+        "store_leaves": (fill(f"{port}/capi_store.inc.tmpl", {"ns": ns}) if ddr
+                         else fill(f"{port}/capi_store_none.inc.tmpl"))})
 
 
-def _build_tcl(e: _Export) -> str:
-    return fill("ert/build.tcl.tmpl", {
-        **e.common(), "banner": e.banner("#", "build.tcl: Vitis HLS build"),
-        "part": e.part, "clock_period_ns": clock_period_text(e.clock_mhz),
-        "clock_mhz": f"{e.clock_mhz:g}",
-        "default_steps": " ".join(DEFAULT_STEPS),
-    })
-
-
-def _readme(e: _Export) -> str:
-    from ..quantize import fixed_ert
-
-    spec, fixed = e.spec, e.fixed
-    n = fixed.n_landmarks
-    cascade_rows = "\n".join(
-        f"| cascade {i} | {c.n_trees} trees, depth {c.depth}, pool {c.feature_pool_size}, "
-        + (f"leaves Q{c.leaf_frac}" if c.codebook is None else
-           f"VQ leaves: {c.codebook.size} codewords Q{c.leaf_frac}" if c.codebook.method == "vq"
-           else f"DL leaves: {c.codebook.nonzeros} coefficients Q{c.codebook.code_frac} over "
-                f"{c.codebook.size} atoms Q{c.codebook.atom_frac}")
-        + " |" for i, c in enumerate(fixed.cascades))
-    readme_name = re.sub(r"([\\`*_{}\[\]()#+\-.!<>|~])", r"\\\1", c_comment(e.name))
-    return fill("ert/README.md.tmpl", {
-        **e.common(),
-        "version": __version__,
-        "model_text": f"the model \"{readme_name}\"" if e.name else "an unnamed model",
-        "n_landmarks": n, "n_cascades": fixed.n_cascades, "n_values": f"2 * {n}",
-        "default_steps": " ".join(DEFAULT_STEPS), "part": e.part,
-        "clock_mhz": f"{e.clock_mhz:g}", "clock_period_ns": clock_period_text(e.clock_mhz),
-        "ap_include_flag": "-isystem <hls4ml>/templates/vivado/ap_types " if e.ap_types else "",
-        "leaves_signature": fill("ert/leaves_port/readme_signature.inc.tmpl") if e.ddr else "",
-        "file_rows": _file_rows(e.ident, e.ddr),
-        "out_frac": spec.out_frac, "out_scale": f"2^{spec.out_frac} = {1 << spec.out_frac}",
-        "leaves_interface": (fill("ert/leaves_port/readme_interface.tmpl", {
-            "leaf_words": e.offsets[-1], "leaf_bits": e.types["leaf_t"][0]}) if e.ddr else ""),
-        "leaf_storage": e.storage, "leaf_storage_note": _STORAGE_NOTES[e.storage],
-        "ap_types": str(e.ap_types).lower(), "type_note": e.type_note,
-        "uram_note": fill("ert/readme_uram_note.tmpl") if e.storage == "uram" else "",
-        "cascade_rows": cascade_rows,
-        "spec_rows": "\n".join(f"| {k} | {v} |" for k, v in spec.to_dict().items()),
-        "recip": fixed.recip, "recip_frac": spec.recip_frac, "recip_bits": fixed.recip_bits,
-        "sim_shift": spec.shape_frac + spec.recip_frac - spec.coef_frac,
-        "feature_shift": spec.coef_frac + spec.delta_frac - spec.shape_frac,
-        "out_shift": spec.shape_frac - spec.out_frac,
-        "leaf_fracs": ", ".join(str(c.leaf_frac) for c in fixed.cascades),
-        "arithmetic": _arithmetic_text(fixed_ert.__doc__ or ""),
-        "tb_images": len(e.faces), "tb_faces": int(e.expected.shape[0]),
-        "leaves_layout": (fill("ert/leaves_port/readme_layout.tmpl", {
-            "mantissas_note": (fill("ert/leaves_port/readme_mantissas.inc.tmpl")
-                               if _has_exps(e.fixed) else "")}) if e.ddr else ""),
-    })
-
-
-def _config(e: _Export, extra_config: dict | None) -> str:
-    spec, fixed, ident = e.spec, e.fixed, e.ident
-    config = {
-        "hwcodesign_export": 1,
-        "kind": "ert_hls",
-        "name": e.name,
-        "identifier": ident,
-        "generator": f"hwcodesign {__version__}",
-        "files": {
-            "kernel": f"firmware/{ident}.cpp", "header": f"firmware/{ident}.h",
-            "data": f"firmware/{ident}_data.h", "testbench": f"tb/{ident}_tb.cpp",
-            "tb_data": "tb_data", "build": "build.tcl",
-        },
-        "model": {
-            "landmarks": fixed.n_landmarks,
-            "cascades": fixed.n_cascades,
-            "trees": [c.n_trees for c in fixed.cascades],
-            "depths": [c.depth for c in fixed.cascades],
-            "feature_pool_sizes": [c.feature_pool_size for c in fixed.cascades],
-            "leaf_frac": [c.leaf_frac for c in fixed.cascades],
-            "leaf_shift": [c.leaf_shift for c in fixed.cascades],
-            "kernel_trees": [padded_trees(c.n_trees, e.factor) for c in fixed.cascades],
-            "leaf_sum_bits": [c.leaf_sum_bits for c in fixed.cascades],
-            **_codebook_config(fixed),
-            "recip": int(fixed.recip),
-            "recip_bits": fixed.recip_bits,
-            "splits": int(sum(c.thresh_q.size for c in fixed.cascades)),
-            "leaf_values": e.offsets[-1],
-        },
-        "quant_spec": spec.to_dict(),
-        "design": {
-            "trees_in_parallel": e.factor,
-            "leaf_storage": e.storage,
-            "ap_types": e.ap_types,
-            "types": {k: _c_type(b, s, e.ap_types) for k, (b, s) in e.types.items()},
-            "leaf_port_bytes_per_value": container_bytes(spec.leaf_bits) if e.ddr else None,
-        },
-        "target": {
-            "part": e.part,
-            "clock_mhz": e.clock_mhz,
-            "clock_period_ns": round(clock_period_ns(e.clock_mhz), 6),
-        },
-        "testbench": {"images": len(e.faces), "faces": int(e.expected.shape[0]),
-                      "steps_default": list(DEFAULT_STEPS)},
-    }
-    if extra_config:
-        config = merge(config, yaml_safe(extra_config, ""))
-    return yaml.dump(config, Dumper=YamlDumper, sort_keys=False, allow_unicode=True, width=100)
-
-
-def _render_files(e: _Export, extra_config: dict | None) -> dict:
-    """Relative path -> text or bytes of every file of the export."""
-    ident = e.ident
-    files: dict[str, str | bytes] = {
-        f"firmware/{ident}.h": _header(e),
-        f"firmware/{ident}_data.h": _data(e),
-        f"firmware/{ident}.cpp": _kernel(e),
-        "firmware/fixed_point.h": template("fixed_point.h"),
-        f"tb/{ident}_tb.cpp": _testbench(e),
-        "tb_data/faces.bin": write_faces(e.faces),
-        "tb_data/expected.bin": write_landmarks(e.expected),
-    }
-    if e.ddr:
-        files["tb_data/leaves.bin"] = write_leaves(e.fixed, e.factor)
-    files["build.tcl"] = _build_tcl(e)
-    files["README.md"] = _readme(e)
-    files["hwcodesign.yaml"] = _config(e, extra_config)
-    files[MARKER] = ("This folder was written by hwcodesign.emit.export_hls; a new export to "
-                     "the same path replaces it.\n")
-    return files
-
-
-def _codebook_config(fixed: FixedERT) -> dict:
-    """hwcodesign.yaml's record of leaf codebooks (ModelDims.codebooks and the fractions)."""
-    method = codebook_method(fixed)
-    if method is None:
-        return {}
-    books = [c.codebook for c in fixed.cascades]
-    if method == "vq":
-        return {"codebooks": [["vq", b.size] for b in books]}
-    return {"codebooks": [["dl", b.size, b.nonzeros] for b in books],
-            "atom_frac": [b.atom_frac for b in books], "code_frac": [b.code_frac for b in books],
-            "decode_shift": [b.decode_shift for b in books],
-            "code_sum_bits": [b.code_sum_bits for b in books]}
-
-
-def _file_rows(ident: str, ddr: bool) -> str:
-    rows = [
-        (f"firmware/{ident}.cpp", f"the kernel (top function {ident}, one face per call)"),
-        (f"firmware/{ident}.h", "its signature, storage types and constants"),
-        (f"firmware/{ident}_data.h", "the model constants (mean shape, feature pools, splits"
-         + (")" if ddr else ", leaves)")),
-        ("firmware/fixed_point.h", "integer helpers (arithmetic shift, sat, wrap, 64-bit ops)"),
-        (f"tb/{ident}_tb.cpp", "testbench: reads tb_data/, runs the kernel, compares"),
-        ("tb_data/", "testbench inputs and the emulator's expected outputs (below)"
-         + ("; leaves.bin" if ddr else "")),
-        ("build.tcl", "vitis_hls script: csim, csynth, cosim, export"),
-        ("hwcodesign.yaml", "model sizes, quantization spec, design parameters, target"),
-    ]
-    width = max(len(r[0]) for r in rows) + 2
-    return "\n".join(f"{path:<{width}}{what}" for path, what in rows)
-
-
-def _arithmetic_text(doc: str) -> str:
-    """The arithmetic part of the fixed_ert docstring, for the README."""
-    text = doc.strip()
-    start = text.find("Notation:")
-    return text[start:] if start >= 0 else text
-
-
-def kernel_identifier(name: str) -> str:
-    """The top function's name for a user's ``name``: ``c_identifier`` with the generated
-    project's own names reserved."""
-    return c_identifier(name, reserved=KERNEL_NAMES)
-
-
-def export_hls(fixed: FixedERT, out_dir: str | os.PathLike, *, name: str = "ert_predictor",
-               trees_in_parallel: int = 1, leaf_storage: str = "bram", ap_types: bool = False,
-               part: str = "xczu9eg-ffvb1156-2-e", clock_mhz: float = 300.0,
-               tb_faces: list | None = None, extra_config: dict | None = None,
-               expected=None) -> Path:
-    """Write a Vitis HLS project of ``fixed`` to ``out_dir`` and return its path.
-
-    - ``name``: any string; the top function and file names use :func:`kernel_identifier`
-      (``c_identifier`` minus the project's own names; both are in ``hwcodesign.yaml``).
-    - ``trees_in_parallel``: trees walked and accumulated at a time (1 .. trees per cascade).
-    - ``leaf_storage``: ``"bram"`` / ``"uram"`` (on-chip ROMs) or ``"ddr"`` (an m_axi port;
-      the leaf table goes to ``tb_data/leaves.bin``).
-    - ``ap_types``: storage types as ``ap_int<W>`` / ``ap_uint<W>`` at the spec's widths
-      instead of ``<cstdint>`` types (needs ``ap_int.h`` to compile).
-    - ``part``, ``clock_mhz``: the target of ``build.tcl``.
-    - ``tb_faces``: the testbench's (uint8 grey image, (B, 4) boxes) pairs; default
-      :func:`default_tb_faces`.
-    - ``expected``: the emulator's landmarks (F, N, 2) int32 for those faces, which the
-      testbench must reproduce.  The verify stage computes them (the emit stage does not
-      import it): use :func:`hwcodesign.pipeline.export_verified`, which also estimates costs.
-    - ``extra_config``: merged into ``hwcodesign.yaml`` (new keys and sub-keys only).
-
-    The project is written to a temporary folder beside ``out_dir`` and renamed into place: an
-    existing export there is replaced, any other non-empty folder is refused (ExportError).
-    Bad arguments raise ConfigError, an unexportable model or spec ExportError.
-    """
-    _check_args(fixed, name, trees_in_parallel, leaf_storage, ap_types, part, clock_mhz,
-                extra_config)
-    out = Path(out_dir)
-    if out.name in ("", ".", ".."):
-        raise ConfigError(f"out_dir {str(out_dir)!r} must name a folder")
-    out = out.parent.resolve() / out.name
-    check_target(out)
-    faces = default_tb_faces() if tb_faces is None else check_faces(tb_faces)
-    n_faces = sum(len(b) for _, b in faces)
-    expected = np.asarray(expected) if expected is not None else None
-    if expected is None or expected.shape != (n_faces, fixed.n_landmarks, 2) \
-            or expected.dtype != np.int32:
-        got = "nothing" if expected is None else f"{expected.dtype} {expected.shape}"
-        raise ExportError(f"export_hls needs the emulator's int32 landmarks for the "
-                          f"{n_faces} testbench faces as expected=, got {got}")
-    export = _Export(fixed, kernel_identifier(name), name, int(trees_in_parallel), leaf_storage,
-                     bool(ap_types), part, float(clock_mhz), faces, expected)
-    files = _render_files(export, extra_config)
-    publish(out, files)
-    return out
-
+__all__ = ["DEFAULT_STEPS", "FLOWS", "KERNEL_NAMES", "LEAF_STORAGES", "c_driver",
+           "codebook_method", "export_hls", "kernel_identifier", "leaf_kind", "render_files",
+           "xrt_stub_binding"]

@@ -1,10 +1,10 @@
 """The C++ files of an ERT HLS project, each filled from the templates of
-``hls_kernels/ert_v2/`` for one export (:class:`~.hls_ert_parts.ErtExport`): the kernel header and
+``hls_kernels/ert/`` for one export (:class:`~.hls_ert_parts.ErtExport`): the kernel header and
 source and the testbench."""
 
 from __future__ import annotations
 
-from . import ert_layout
+from .ert_layout import KernelLayout, Memory, leaf_rows
 from .hls_ert_parts import (
     IMAGE_OUTSTANDING,
     LEAF_T_DOC,
@@ -53,14 +53,14 @@ _WORK_DIMS = {"cur_x": "[N_LANDMARKS]", "cur_y": "[N_LANDMARKS]",
               "sum": "[SUM_SLOTS]"}
 
 
-def _dims(m: ert_layout.Memory) -> str:
+def _dims(m: Memory) -> str:
     if not m.model:
         return _WORK_DIMS[m.name]
     bank = "[LANES]" if m.per_lane else "[CODEBOOK_COPIES]" if m.replicated else ""
     return f"{bank}[{m.name}_DEPTH]"
 
 
-def _declaration(m: ert_layout.Memory, qualifier: str) -> str:
+def _declaration(m: Memory, qualifier: str) -> str:
     ctype, _, doc = _ELEMENTS[m.name]
     if m.storage == "registers":
         return fill(f"{T}/registers.tmpl", {"ctype": ctype, "name": m.name, "dims": _dims(m),
@@ -74,7 +74,7 @@ def _declaration(m: ert_layout.Memory, qualifier: str) -> str:
                       if ctype in _STRUCTS else "")})
 
 
-def _load_loop(lay: ert_layout.KernelLayout, m: ert_layout.Memory) -> str:
+def _load_loop(lay: KernelLayout, m: Memory) -> str:
     ctype, unpack, _ = _ELEMENTS[m.name]
     values = {"name": m.name, "words": lay.image_words(m), "unpack": unpack, "ctype": ctype,
               "banks": m.banks, "copies": m.copies}
@@ -82,7 +82,7 @@ def _load_loop(lay: ert_layout.KernelLayout, m: ert_layout.Memory) -> str:
     return fill(f"{T}/load_{which}.tmpl", values)
 
 
-def _params(lay: ert_layout.KernelLayout, const: bool, indent: int) -> str:
+def _params(lay: KernelLayout, const: bool, indent: int) -> str:
     pad = " " * indent
     return "".join(f",\n{pad}{'const ' if const else ''}{_ELEMENTS[m.name][0]} {m.name}{_dims(m)}"
                    for m in lay.model_memories)
@@ -112,7 +112,7 @@ def _kind_values(e: ErtExport) -> dict:
     if e.kind in ("rom", "vq"):
         structs = fill(f"{T}/leaves/word.inc.tmpl")
     if e.kind == "ddr":
-        rows = ert_layout.leaf_rows(lay, e.fixed)
+        rows = leaf_rows(lay, e.fixed)
         constants += [("LEAF_ROWS", len(rows), "leaf rows of the model (tb_data/leaves.bin)"),
                       ("LEAF_PORT_WORDS", len(rows) * lay.words_per_row,
                        "their words on the leaves port")]
@@ -198,7 +198,7 @@ def _interface(e: ErtExport) -> str:
              f"depth={lay.n_values}"]
     if e.ddr:
         burst = min(256, 1 << max(1, (lay.words_per_row - 1).bit_length()))
-        words = len(ert_layout.leaf_rows(lay, e.fixed)) * lay.words_per_row
+        words = len(leaf_rows(lay, e.fixed)) * lay.words_per_row
         lines.append(f"#pragma HLS INTERFACE m_axi port=leaves offset=slave bundle=gmem2 "
                      f"depth={words} max_read_burst_length={burst} "
                      f"num_read_outstanding={ROW_OUTSTANDING} latency={lat}")

@@ -1,7 +1,7 @@
 """What the files of one ERT HLS export are rendered from (:class:`ErtExport`), and the names,
 types and sizes they share: the leaf kind, the storage and intermediate C types, the kernel's
 reserved names and the operation counters' byte sizes.  :mod:`.hls_ert_files` renders the C++,
-:mod:`.hls_ert_docs` the build script, README and ``hwcodesign.yaml``, :mod:`.hls_ert_next`
+:mod:`.hls_ert_docs` the build script, README and ``hwcodesign.yaml``, :mod:`.hls_ert`
 checks the arguments and writes the project."""
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from .. import __version__
 from ..bitwidth import byte_count, index_byte_count
 from ..errors import ExportError
 from ..quantize.fixed_ert import FixedERT
-from . import ert_layout
+from .ert_layout import KernelLayout
 from .hls_project import (
     ap_int_type,
     fill,
@@ -27,7 +27,7 @@ LEAF_STORAGES = ("bram", "uram", "ddr")
 FLOWS = ("vitis", "vivado")
 DDR_PORT_BITS = (32, 64, 128, 256, 512)
 DEFAULT_STEPS = ("csim", "csynth")
-T = "ert_v2"  # the template folder
+T = "ert"  # the template folder
 #: Names the generated kernel, testbench and C driver define beside the top function: a top
 #: function of one of these names would clash with them (c_identifier appends ``_id``).
 KERNEL_NAMES = frozenset("""
@@ -59,7 +59,7 @@ def codebook_method(fixed: FixedERT) -> str | None:
 
 
 def leaf_kind(fixed: FixedERT, leaf_storage: str) -> str:
-    """How the kernel reads the leaves, the folder of ``hls_kernels/ert_v2/leaves/`` its leaf
+    """How the kernel reads the leaves, the folder of ``hls_kernels/ert/leaves/`` its leaf
     stage comes from: ``"rom"`` (plain leaves in on-chip RAMs), ``"ddr"`` (plain leaves behind
     the ``leaves`` port), ``"vq"`` or ``"dl"`` (leaf codebooks, on chip)."""
     return codebook_method(fixed) or ("ddr" if leaf_storage == "ddr" else "rom")
@@ -118,7 +118,7 @@ _DATAPATH = (
 )
 
 
-def datapath_types(lay: ert_layout.KernelLayout, spec) -> list[tuple[str, int, bool, str]]:
+def datapath_types(lay: KernelLayout, spec) -> list[tuple[str, int, bool, str]]:
     """(name, bits, signed, doc) of the kernel's intermediate types for a layout."""
     w = lay.widths
     values = dict(w.to_dict(), coef=spec.coef_bits, recip=lay.recip_bits + 1)
@@ -141,7 +141,7 @@ def datapath_ctype(name: str, bits: int, signed: bool, ap_types: bool) -> str:
     return "int64_t"
 
 
-def storage_ctype(lay: ert_layout.KernelLayout, name: str) -> str:
+def storage_ctype(lay: KernelLayout, name: str) -> str:
     bits, signed = lay.types[name]
     if lay.ap_types and name != "ddr_leaf_t":
         return ap_int_type(bits, signed)
@@ -159,7 +159,7 @@ class ErtExport:
     fixed: FixedERT
     ident: str
     name: str
-    layout: ert_layout.KernelLayout
+    layout: KernelLayout
     flow: str
     part: str
     clock_mhz: float

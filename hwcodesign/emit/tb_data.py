@@ -5,13 +5,9 @@ little-endian):
   height, u32 n_boxes, n_boxes x 4 i32 (left, top, right, bottom), width*height u8 pixels.
 - ``expected.bin`` / ``output.bin``: ``b"HWCLMRK1"``, u32 n_faces, u32 n_values (2N), then
   n_faces x n_values i32 (x0, y0, x1, y1, ... Q out_frac).
-- ``leaves.bin``: ``b"HWCLEAF1"``, u32 bytes per value (1, 2 or 4), u32 count, then count
-  signed values: every cascade's leaves in order, leaf-major (leaf l of every tree, then leaf
-  l + 1), tree, coordinate.  Leaf-major puts the rows that one cascade reads in fewer memory
-  pages than tree-major (each tree's leaf rows side by side) would: on dlib's 68-point model
-  and the shared faces, a cascade's 500 rows touch 342 4-KiB pages on average instead of 449.
-
-and the testbench faces: :func:`default_tb_faces`, and :func:`check_faces` of a user's.
+The model image ``model.bin`` and the leaf rows ``leaves.bin`` are :mod:`.ert_layout`'s.  Here
+too: the testbench faces, :func:`default_tb_faces` (the bundled demo image's real faces and
+synthetic edge cases), :func:`check_faces` of a user's, and :func:`read_faces`.
 """
 
 from __future__ import annotations
@@ -22,13 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..bitwidth import container_bytes
 from ..errors import ExportError
-from ..quantize.fixed_ert import FixedERT
-from .tree_padding import padded_cascade
-from .tree_padding import padded_trees as padded_trees  # re-exported: the kernel's tree count
 
-FACES_MAGIC, LANDMARKS_MAGIC, LEAVES_MAGIC = b"HWCFACE1", b"HWCLMRK1", b"HWCLEAF1"
+FACES_MAGIC, LANDMARKS_MAGIC = b"HWCFACE1", b"HWCLMRK1"
 
 _INT32 = (-(1 << 31), (1 << 31) - 1)
 
@@ -42,6 +34,30 @@ def write_faces(faces: list[tuple[np.ndarray, np.ndarray]]) -> bytes:
         parts.append(np.ascontiguousarray(boxes, dtype="<i4").tobytes())
         parts.append(np.ascontiguousarray(image, dtype=np.uint8).tobytes())
     return b"".join(parts)
+
+
+def read_faces(path: str | os.PathLike) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The (uint8 image, (B, 4) int64 boxes) pairs of a ``faces.bin`` file."""
+    p = Path(path)
+    data = p.read_bytes()
+    if len(data) < 16 or data[:8] != FACES_MAGIC:
+        raise ExportError(f"{p}: not a hwcodesign face file")
+    n_images, _ = struct.unpack_from("<II", data, 8)
+    pos, out = 16, []
+    try:
+        for _ in range(n_images):
+            w, h, n_boxes = struct.unpack_from("<III", data, pos)
+            pos += 12
+            boxes = np.frombuffer(data, "<i4", 4 * n_boxes, pos).reshape(-1, 4)
+            pos += 16 * n_boxes
+            image = np.frombuffer(data, np.uint8, w * h, pos).reshape(h, w)
+            pos += w * h
+            out.append((image.copy(), boxes.astype(np.int64)))
+    except (struct.error, ValueError):
+        raise ExportError(f"{p}: truncated") from None
+    if pos != len(data):
+        raise ExportError(f"{p}: {len(data) - pos} bytes after the last image")
+    return out
 
 
 def write_landmarks(landmarks: np.ndarray) -> bytes:
@@ -66,34 +82,6 @@ def read_landmarks(path: str | os.PathLike, n_landmarks: int | None = None) -> n
         raise ExportError(f"{p}: holds {n_values // 2} landmarks per face, expected "
                           f"{n_landmarks}")
     return np.frombuffer(data, dtype="<i4", offset=16).astype(np.int32).reshape(f, -1, 2)
-
-
-def leaf_table(fixed: FixedERT, trees_in_parallel: int = 1) -> np.ndarray:
-    """Every cascade's leaves (padded to ``trees_in_parallel``) as one flat int64 array:
-    cascade, leaf, tree, coordinate (leaf-major; the kernel reads the row of tree t's leaf l of
-    a cascade at ``C<c>_LEAF_OFFSET + (l * TREES + t) * 2N``)."""
-    return np.concatenate([padded_cascade(c, trees_in_parallel)[2].transpose(1, 0, 2).reshape(-1)
-                           for c in fixed.cascades]).astype(np.int64)
-
-
-def write_leaves(fixed: FixedERT, trees_in_parallel: int = 1) -> bytes:
-    """``leaves.bin``: the leaf table a 'ddr' kernel reads through its ``leaves`` port."""
-    size = container_bytes(fixed.spec.leaf_bits)  # leaf_bits <= 24: 1, 2 or 4
-    table = leaf_table(fixed, trees_in_parallel)
-    return (LEAVES_MAGIC + struct.pack("<II", size, len(table))
-            + table.astype(f"<i{size}").tobytes())
-
-
-def read_leaves(path: str | os.PathLike) -> np.ndarray:
-    """The int64 leaf table of a ``leaves.bin`` file."""
-    p = Path(path)
-    data = p.read_bytes()
-    if len(data) < 16 or data[:8] != LEAVES_MAGIC:
-        raise ExportError(f"{p}: not a hwcodesign leaf table")
-    size, count = struct.unpack_from("<II", data, 8)
-    if size not in (1, 2, 4) or len(data) != 16 + size * count:
-        raise ExportError(f"{p}: truncated or inconsistent leaf table")
-    return np.frombuffer(data, dtype=f"<i{size}", offset=16).astype(np.int64)
 
 
 #: the three faces of the bundled demo image (models/demo/faces.jpg, dlib's 2008_002506.jpg),

@@ -1,7 +1,7 @@
 """A cascade's trees as the HLS kernel holds them: padded to a multiple of
-``trees_in_parallel`` with trees that change nothing (zero leaves, or codes that point at a
-zero codeword), so that every unrolled tree lane has the same number of trees.  The kernel's
-data header (:mod:`.hls_ert`) and the DDR leaf table (:mod:`.tb_data`) pad the same way."""
+``trees_in_parallel`` with trees that change nothing (zero leaves, codes that point at a zero
+codeword, no DL coefficient), so that every tree lane has the same number of trees.  The
+model image of :mod:`.ert_layout` pads this way."""
 
 from __future__ import annotations
 
@@ -24,9 +24,12 @@ def pad_trees(values: np.ndarray, trees_in_parallel: int, fill: int = 0) -> np.n
     return np.concatenate([values, np.full((extra,) + values.shape[1:], fill, values.dtype)])
 
 
-def padded_cascade(cas, trees_in_parallel: int):
-    """(split_idx, thresh_q, leaves_q, leaf_exp or None) of a FixedCascade padded with
-    zero-leaf trees (the padding trees' splits and shifts are 0 as well)."""
-    pad = lambda a: pad_trees(a, trees_in_parallel)  # noqa: E731
-    return (pad(cas.split_idx), pad(cas.thresh_q), pad(cas.leaves_q),
-            None if cas.leaf_exp is None else pad(cas.leaf_exp))
+def lane_major(values: np.ndarray, trees_in_parallel: int, groups: int, fill: int = 0
+               ) -> np.ndarray:
+    """Per-tree values (T, ...) as (lanes, groups, ...) int64: tree t at [t % L, t // L],
+    padded with ``fill`` to ``groups`` trees per lane."""
+    lanes = trees_in_parallel
+    out = np.full((groups * lanes,) + values.shape[1:], fill, dtype=np.int64)
+    padded = pad_trees(np.asarray(values, np.int64), lanes, fill)
+    out[:len(padded)] = padded
+    return np.moveaxis(out.reshape((groups, lanes) + values.shape[1:]), 1, 0)

@@ -18,13 +18,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..bitwidth import byte_count
 from ..errors import ConfigError
 from ..verify.ert_project import MAC_KEYS
 from .space import SearchSpace, quant_fields, section
-
-#: estimator memories that hold working data, not model constants
-WORK_MEMORIES = ("leaf_index", "features", "shape")
 
 
 @dataclass
@@ -127,12 +123,11 @@ def ert_cost_metrics(fixed, design, target, counters=None) -> tuple[dict, object
     est = estimate(ModelDims.of(fixed), Widths.of(fixed.spec), design, target)
     ops = est.operations
     macs = int(sum(ops.get(k, 0) for k in MAC_KEYS))
-    bits = sum(m["bits"] for m in est.memories if m["name"] not in WORK_MEMORIES)
     metrics = {
         "latency_ms": float(est.latency_ms),
         "faces_per_second": float(est.faces_per_second),
         **{k: int(est.resources[k]) for k in ("bram18", "uram", "dsps", "luts", "ffs")},
-        "model_bytes": byte_count(bits),
+        "model_bytes": int(est.model_bytes),
         "macs": macs,
         "ops": macs + int(ops["comparisons"]) + int(ops["leaf_adds"])
         + int(ops.get("code_adds", 0)),

@@ -109,14 +109,22 @@ def _leaf_codebook_schema() -> dict:
 
 
 def _hls_schema() -> dict:
+    """Every HLSDesign field (each a choice the emitted kernel implements); the retired fields
+    are keys too, so that a space naming one is refused with the reason."""
     from dataclasses import fields
 
-    from ..cost import HLSDesign
+    from ..cost import RETIRED_FIELDS, HLSDesign
+    from ..cost.ert_design import retired_message
 
     check = _option_check(HLSDesign.constraint, lambda key, v: HLSDesign.from_mapping({key: v}))
     out = {}
     for f in fields(HLSDesign):
         out[f.name] = (check, f.type in ("int", int))
+
+    def retired(name: str, value):
+        raise ConfigError(retired_message(name.rsplit(".", 1)[-1], WHAT))
+    for name in RETIRED_FIELDS:
+        out[name] = (retired, False)
     return out
 
 

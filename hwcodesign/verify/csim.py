@@ -89,8 +89,16 @@ def read_project(project_dir, kind: str, what: str) -> tuple[Path, dict]:
     return root, config
 
 
+#: the kernel generation of hwcodesign.yaml's ``kernel`` that this verify stage knows
+KERNEL_VERSION = 2
+
+
 def _project(project_dir) -> tuple[Path, dict]:
-    return read_project(project_dir, "ert_hls", "an ERT HLS project")
+    root, config = read_project(project_dir, "ert_hls", "an ERT HLS project")
+    if config.get("kernel") != KERNEL_VERSION:
+        raise VerifyError(f"{root}/hwcodesign.yaml: exported by an earlier hwcodesign, for a "
+                          "kernel of another architecture; export the model again")
+    return root, config
 
 
 def _include_flags(config: dict, ap_types_include) -> list[str]:
@@ -259,23 +267,18 @@ def run_testbench(project_dir, *, binary=None, timeout_s: float = 600.0, **compi
 
 def build_library(project_dir, *, build_dir=None, opt_flags=("-O2",), ap_types_include=None,
                   extra_flags=()) -> Path:
-    """Compile the kernel and the C driver ``hwc_predict`` into ``lib<name>.so`` (in
-    ``build_dir``, default ``<project>/gpp_build``) and return its path.  ``opt_flags`` replace
-    ``-O2`` (e.g. ``("-O3", "-march=native")``)."""
+    """Compile the kernel and the C driver (``hwc_load``, ``hwc_predict``, ...) into
+    ``lib<name>.so`` (in ``build_dir``, default ``<project>/gpp_build``) and return its path.
+    ``opt_flags`` replace ``-O2`` (e.g. ``("-O3", "-march=native")``)."""
+    from ..emit.hls_ert import c_driver
+
     root, config = _project(project_dir)
     name = config["identifier"]
     out = Path(build_dir) if build_dir else root / BUILD_DIR
     out.mkdir(parents=True, exist_ok=True)
     design = config.get("design", {})
-    ddr = design.get("leaf_storage") == "ddr"
-    if config.get("kernel") == 2:
-        from ..emit.hls_ert_next import c_driver as driver_of
-
-        text = driver_of(name, ddr, design.get("leaf_value_bytes") or 2)
-    else:
-        from ..emit.hls_ert import c_driver
-
-        text = c_driver(name, ddr)
+    text = c_driver(name, design.get("leaf_storage") == "ddr",
+                    design.get("leaf_value_bytes") or 2)
     driver = out / f"{name}_capi.cpp"
     if not driver.is_file() or driver.read_text() != text:
         driver.write_text(text)
@@ -288,11 +291,11 @@ def build_library(project_dir, *, build_dir=None, opt_flags=("-O2",), ap_types_i
 
 
 class KernelLibrary:
-    """The compiled kernel of an export, callable from Python (see :func:`build_library`)."""
+    """The compiled kernel of an export, callable from Python (see :func:`build_library`): the
+    model image of ``tb_data/`` (and the leaf rows of leaf_storage 'ddr') is loaded into it
+    once (COMMAND_LOAD), then :meth:`predict` and :meth:`predict_many` run faces."""
 
     def __init__(self, project_dir, library=None, **build_args):
-        from ..emit.tb_data import read_leaves
-
         self.root, config = _project(project_dir)
         self.path = Path(library) if library else build_library(self.root, **build_args)
         self._lib = ctypes.CDLL(str(self.path))
@@ -301,18 +304,7 @@ class KernelLibrary:
         self._lib.hwc_predict.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_int,
                                           ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p]
         self.n_landmarks = int(self._lib.hwc_n_landmarks())
-        if config.get("kernel") == 2:
-            self._load(config)
-        elif config.get("design", {}).get("leaf_storage") == "ddr":
-            try:
-                table = np.ascontiguousarray(read_leaves(self.root / "tb_data" / "leaves.bin"))
-            except (OSError, ExportError) as exc:
-                raise VerifyError(f"{self.root}: cannot load the DDR leaf table: {exc}") from None
-            self._lib.hwc_set_leaves.argtypes = [ctypes.c_void_p, ctypes.c_int64]
-            self._lib.hwc_set_leaves.restype = ctypes.c_int
-            if self._lib.hwc_set_leaves(table.ctypes.data, len(table)) != 0:
-                raise VerifyError(f"{self.root}: no memory for the DDR leaf table "
-                                  f"({len(table)} values)")
+        self._load(config)
 
     def _load(self, config: dict) -> None:
         """The model image into the kernel (COMMAND_LOAD) and, for 'ddr', its leaf rows."""
@@ -344,7 +336,7 @@ class KernelLibrary:
 
     def counters(self) -> dict:
         """The kernel's operation counters since the last call (then reset), by the emulator's
-        keys (a shared-datapath kernel's C build only)."""
+        keys."""
         from .ert_emulator import CODEBOOK_KEYS, COUNTER_KEYS
 
         values = np.zeros(14, np.uint64)
@@ -382,7 +374,7 @@ def run_host_program(project_dir, *, build_dir=None, timeout_s: float = 600.0,
     hwcodesign's stub of the XRT calls (``hls_kernels/xrt_stub``), with the kernel's C++ in
     place of the FPGA, and run it on ``tb_data/``; the finished process (returncode 0: every
     face bit-exact).  VerifyError when the project has no host program or it does not build."""
-    from ..emit.hls_ert_next import xrt_stub_binding
+    from ..emit.hls_ert import xrt_stub_binding
     from ..resources import bundled
 
     root, config = _project(project_dir)

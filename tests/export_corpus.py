@@ -3,10 +3,10 @@ files) and the SHA-256 of each of their files.
 
 ``test_export_identity.py`` guards against unintended changes of the generated files: it checks
 that the exporters still write, byte for byte, what the golden hashes in
-``data/export_hashes.json`` record.  Those were last written on purpose by the commit that
-brought in the shared-datapath ERT kernel of issue 13 (run-time-loaded model memories, one
-datapath for every cascade, DDR leaf rows in bursts, the XRT host program; its message says
-"export hashes regenerated"), by running this module::
+``data/export_hashes.json`` record.  Those were last written on purpose by commit ``d41cdfd``,
+which brought in the shared-datapath ERT kernel of issue 13 (run-time-loaded model memories,
+one datapath for every cascade, DDR leaf rows in bursts, the XRT host program), by running
+this module::
 
     python tests/export_corpus.py --write tests/data/export_hashes.json
 

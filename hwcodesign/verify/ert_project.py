@@ -99,6 +99,12 @@ def verify_ert_project(project_dir: str | os.PathLike, *, target: str | None = N
     """Run every check on an exported ERT project (see the module notes).  Budgets not given
     are those the export recorded (``budgets`` in hwcodesign.yaml), if any."""
     root, config = _project(Path(project_dir))
+    if vitis:
+        from .vitis import find_vitis_hls
+
+        if find_vitis_hls() is None:
+            raise VerifyError("vitis_hls is not on PATH (source the Vitis settings script, or "
+                              "set VITIS_HLS): --vitis needs it")
     report = VerifyReport(root)
     try:
         target = load_target(target or config["target"]["name"])

@@ -36,7 +36,8 @@ KERNEL_NAMES = frozenset("""
     unpack_dl_code Box beat_t counters counters_t Reader put_u32 fail same_counts print_counts
     leaf_rows free_leaf_rows HUGE_PAGE hwc_predict hwc_load hwc_set_leaves hwc_n_landmarks
     hwc_counters cascade_entry_t mean_t fq_pair_t pool_t split_t leaf_word_t dl_code_t
-    leaf_beat_t
+    leaf_beat_t read_file le to_device N_VALUES LAYOUT_ID COMMAND_PREDICT COMMAND_LOAD
+    MODEL_NAME xrt xrt_stub hwc at
 """.split())
 MARKER_TEXT = ("This folder was written by hwcodesign.emit.export_hls; a new export to the same "
                "path replaces it.\n")

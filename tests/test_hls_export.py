@@ -74,7 +74,10 @@ def kernel_counts(stdout: str) -> dict:
 
 def export_and_check(fixed, out: Path, faces=None, **kw) -> csim.CsimResult:
     """Export, compile, run: bit-exact with the emulator, and every face counted the
-    emulator's operations (the counters the kernel increments in C simulation)."""
+    emulator's operations (the counters the kernel increments in C simulation), which are the
+    cost model's (cost = counts, three ways)."""
+    from hwcodesign.cost import ModelDims, operation_counts
+
     path = export_hls(fixed, out, tb_faces=faces, **kw)
     include = csim.find_ap_types() if kw.get("ap_types") else None
     result = csim.run_testbench(path, ap_types_include=include)
@@ -86,6 +89,9 @@ def export_and_check(fixed, out: Path, faces=None, **kw) -> csim.CsimResult:
     counted = kernel_counts(result.stdout)
     assert {k: counted[k] for k in counters.per_face()} == counters.per_face()
     assert "COUNTS_SAME_FOR_EVERY_FACE yes" in result.stdout
+    dims = ModelDims.of(fixed)
+    assert operation_counts(dims.n_landmarks, dims.cascades, fixed.spec, dims.codebooks)[
+        "total"] == counters.per_face()
     return result
 
 

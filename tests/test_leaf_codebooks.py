@@ -395,6 +395,11 @@ def _export_and_csim(fixed, out, faces, **kw):
     assert np.array_equal(result.output, expected)
     counted = kernel_counts(result.stdout)
     assert {k: counted[k] for k in counters.per_face()} == counters.per_face()
+    from hwcodesign.cost import ModelDims, operation_counts
+
+    dims = ModelDims.of(fixed)
+    assert operation_counts(dims.n_landmarks, dims.cascades, fixed.spec, dims.codebooks)[
+        "total"] == counters.per_face()
     return result
 
 

@@ -55,6 +55,32 @@ def test_batch_equals_one_face_at_a_time(dlib_model_path, shared_faces):
     assert np.array_equal(batch, single)
 
 
+def test_single_face_path_equals_batch_on_the_68_point_model(dlib_model_path, shared_faces,
+                                                            native_helper):
+    """predict() on one box runs every cascade in one C call (cascade_one); it must give the
+    batched path's landmarks bit for bit."""
+    predictor = ShapePredictor(load_dat(dlib_model_path("shape_predictor_68_face_landmarks.dat")))
+    for image, boxes in shared_faces:
+        for box in boxes:
+            assert np.array_equal(predictor.predict(image, [box]),
+                                  predictor.predict_many([(image, [box])]))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_single_face_path_equals_batch_on_random_models(seed, native_helper):
+    rng = np.random.default_rng(100 + seed)
+    depths = [int(d) for d in rng.integers(1, 7, rng.integers(1, 4))]
+    model = random_model(seed, n_landmarks=int(rng.choice([1, 2, 5, 17, 68])),
+                         n_cascades=len(depths), depths=depths,
+                         n_trees=int(rng.integers(1, 25)), pool_size=int(rng.integers(2, 70)))
+    predictor = ShapePredictor(model, backend="c")
+    image = rng.integers(0, 256, (int(rng.integers(20, 160)), int(rng.integers(20, 160))),
+                         dtype=np.uint8)
+    for box in random_boxes(rng, *image.shape, 20):
+        assert np.array_equal(predictor.predict(image, [box]),
+                              predictor.predict_many([(image, [box])]))
+
+
 def random_boxes(rng, height, width, count):
     boxes = []
     for _ in range(count):

@@ -145,6 +145,9 @@ def test_emulator_equals_the_literal_reference(seed):
                       (10, 8, 40, 30), (60, 40, 90, 80)])
     ours = emulate(fixed, image, boxes)
     assert ours.tolist() == [reference_emulate(fixed, image, b) for b in boxes]
+    # a face at a time gathers its leaves instead of the batch's one-hot product (GATHER_FACES)
+    one = np.concatenate([emulate(fixed, image, b[None]) for b in boxes])
+    assert np.array_equal(one, ours)
 
 
 @pytest.mark.parametrize("trees,magnitude,form", [(50, 2**12, "float32"),

@@ -20,7 +20,14 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <stdint.h>
+#include <math.h>
 #include <string.h>
+
+#if defined(__GNUC__) || defined(__clang__)
+#define PREFETCH(p) __builtin_prefetch(p)
+#else
+#define PREFETCH(p) ((void)0)
+#endif
 
 static int token_size(unsigned char control) {
     if (control & 0x70) return -1;          /* bits dlib never sets */
@@ -163,6 +170,94 @@ static PyObject *forest_sum(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* cascade_one(image, width, height, geometry, p, q, anchor, deltas, idx1, idx2, thresh,
+ *             leaves, n_trees, depth, current)
+ *
+ * One cascade of the float predictor for ONE face, after the similarity fit (p, q: float64,
+ * computed by the caller with the batched path's own numpy code): the feature pixels, the forest
+ * walk and the leaf sums, in C.  It performs the very float operations of the numpy path
+ * (hwcodesign.ert.predictor: FaceBatch.features, forest_sum), in the same order and types, so
+ * that the landmarks are bit-identical: A = [[a, -b], [b, a]] with a, b = p, q rounded to
+ * float32; u = (a*dx + (-b)*dy) + anchor in float32; the pixel floor(scale * (double)u + origin
+ * + 0.5) in float64 (the build uses -ffp-contract=off so that no multiply-add is fused).
+ * The walk first finds every tree's leaf (independent trees overlap in the CPU), then adds the
+ * leaves in tree order with the next ones prefetched: a cascade's leaves are megabytes, and the
+ * time per face is the memory latency of fetching them, not arithmetic.
+ * image: uint8 (height, width); geometry: float64 (left, top, scale_x, scale_y); anchor intp
+ * (P,); deltas float32 (P, 2); current float32 (2N,), updated in place.  Shapes are checked by
+ * the Python caller.
+ */
+static PyObject *cascade_one(PyObject *self, PyObject *args) {
+    Py_buffer img, geo, anc, dlt, idx1, idx2, thresh, leaves, current;
+    Py_ssize_t width, height, n_trees, depth;
+    double p, q;
+    if (!PyArg_ParseTuple(args, "y*nny*ddy*y*y*y*y*y*nnw*", &img, &width, &height, &geo, &p, &q,
+                          &anc, &dlt, &idx1, &idx2, &thresh, &leaves, &n_trees, &depth,
+                          &current))
+        return NULL;
+    const Py_ssize_t dim = current.len / (Py_ssize_t)sizeof(float);
+    const Py_ssize_t pool = anc.len / (Py_ssize_t)sizeof(Py_ssize_t);
+    const Py_ssize_t splits = ((Py_ssize_t)1 << depth) - 1;
+    uint8_t *feat = (uint8_t *)PyMem_Malloc((size_t)(pool ? pool : 1));
+    Py_ssize_t *leaf_row = (Py_ssize_t *)PyMem_Malloc((size_t)(n_trees ? n_trees : 1) *
+                                                      sizeof(Py_ssize_t));
+    if (!feat || !leaf_row) {
+        PyMem_Free(feat);
+        PyMem_Free(leaf_row);
+        PyBuffer_Release(&img); PyBuffer_Release(&geo); PyBuffer_Release(&anc);
+        PyBuffer_Release(&dlt); PyBuffer_Release(&idx1); PyBuffer_Release(&idx2);
+        PyBuffer_Release(&thresh); PyBuffer_Release(&leaves); PyBuffer_Release(&current);
+        return PyErr_NoMemory();
+    }
+    const uint8_t *pixels = (const uint8_t *)img.buf;
+    const double *g = (const double *)geo.buf;
+    const Py_ssize_t *anchor = (const Py_ssize_t *)anc.buf;
+    const float *d = (const float *)dlt.buf;
+    const Py_ssize_t *i1 = (const Py_ssize_t *)idx1.buf, *i2 = (const Py_ssize_t *)idx2.buf;
+    const float *th = (const float *)thresh.buf, *lv = (const float *)leaves.buf;
+    float *cur = (float *)current.buf;
+    Py_BEGIN_ALLOW_THREADS
+    const float a = (float)p, b = (float)q;
+    const float nb = -b;
+    const double left = g[0], top = g[1], sx = g[2], sy = g[3];
+    for (Py_ssize_t j = 0; j < pool; ++j) {
+        const float dx = d[2 * j], dy = d[2 * j + 1];
+        const float ux = (a * dx + nb * dy) + cur[2 * anchor[j]];
+        const float uy = (b * dx + a * dy) + cur[2 * anchor[j] + 1];
+        const double px = floor(sx * (double)ux + left + 0.5);
+        const double py = floor(sy * (double)uy + top + 0.5);
+        feat[j] = (px >= 0 && py >= 0 && px < (double)width && py < (double)height)
+                      ? pixels[(Py_ssize_t)py * width + (Py_ssize_t)px] : 0;
+    }
+    for (Py_ssize_t t = 0; t < n_trees; ++t) {
+        const Py_ssize_t base = t * splits;
+        Py_ssize_t node = 0;
+        while (node < splits) {
+            const float diff = (float)((int)feat[i1[base + node]] - (int)feat[i2[base + node]]);
+            node = diff > th[base + node] ? 2 * node + 1 : 2 * node + 2;
+        }
+        leaf_row[t] = t * (splits + 1) + node - splits;
+    }
+    enum { AHEAD = 6 };
+    for (Py_ssize_t t = 0; t < n_trees; ++t) {
+        if (t + AHEAD < n_trees) {
+            const char *next = (const char *)(lv + leaf_row[t + AHEAD] * dim);
+            for (Py_ssize_t off = 0; off < dim * (Py_ssize_t)sizeof(float); off += 64)
+                PREFETCH(next + off);
+        }
+        const float *restrict leaf = lv + leaf_row[t] * dim;
+        float *restrict c = cur;
+        for (Py_ssize_t k = 0; k < dim; ++k) c[k] += leaf[k];
+    }
+    Py_END_ALLOW_THREADS
+    PyMem_Free(feat);
+    PyMem_Free(leaf_row);
+    PyBuffer_Release(&img); PyBuffer_Release(&geo); PyBuffer_Release(&anc);
+    PyBuffer_Release(&dlt); PyBuffer_Release(&idx1); PyBuffer_Release(&idx2);
+    PyBuffer_Release(&thresh); PyBuffer_Release(&leaves); PyBuffer_Release(&current);
+    Py_RETURN_NONE;
+}
+
 /* split_mask(feat, node_of, i1, i2, th, k, mask, counts)
  *
  * The go-left indicators of every node's candidate splits, laid out for one matrix product
@@ -254,6 +349,7 @@ static PyObject *apply_leaves(PyObject *self, PyObject *args) {
 static PyMethodDef methods[] = {
     {"split_mask", split_mask, METH_VARARGS, "Go-left indicators of candidate splits."},
     {"apply_leaves", apply_leaves, METH_VARARGS, "Add leaves to shapes, refresh residuals."},
+    {"cascade_one", cascade_one, METH_VARARGS, "One cascade for one face, in C."},
     {"forest_sum", forest_sum, METH_VARARGS, "Evaluate one cascade's trees, adding leaves in order."},
     {"encode", encode, METH_VARARGS, "Encode int64 values as dlib integer tokens."},
     {"tokenize", tokenize, METH_VARARGS, "Split dlib-serialized integers into int64 values."},

@@ -25,9 +25,10 @@ from ..errors import ConfigError
 from .model import ERTModel
 
 try:
+    from ._native import cascade_one as _c_cascade_one
     from ._native import forest_sum as _c_forest_sum
 except ImportError:  # pragma: no cover - only without a C compiler at install time
-    _c_forest_sum = None
+    _c_forest_sum = _c_cascade_one = None
 
 
 def similarity_to(reference: np.ndarray, current: np.ndarray) -> np.ndarray:
@@ -40,23 +41,34 @@ def similarity_to(reference: np.ndarray, current: np.ndarray) -> np.ndarray:
     """
     if reference.shape[0] == 1:  # dlib uses the identity for a single landmark
         return np.broadcast_to(np.eye(2, dtype=np.float32), (current.shape[0], 2, 2)).copy()
-    f = reference.astype(np.float64)
-    f = f - f.mean(axis=0)
-    t = current.astype(np.float64)
-    t = t - t.mean(axis=1, keepdims=True)
-    norm = float((f * f).sum())
-    if norm == 0:
-        p = np.ones(current.shape[0])
-        q = np.zeros(current.shape[0])
-    else:
-        p = (t[:, :, 0] @ f[:, 0] + t[:, :, 1] @ f[:, 1]) / norm
-        q = (t[:, :, 1] @ f[:, 0] - t[:, :, 0] @ f[:, 1]) / norm
+    p, q = _similarity_pq(*_centred(reference), current)
     out = np.empty((current.shape[0], 2, 2), dtype=np.float32)
     out[:, 0, 0] = p
     out[:, 0, 1] = -q
     out[:, 1, 0] = q
     out[:, 1, 1] = p
     return out
+
+
+def _centred(reference: np.ndarray) -> tuple[np.ndarray, float]:
+    """The reference shape minus its centroid (float64) and its squared norm."""
+    f = reference.astype(np.float64)
+    f = f - f.mean(axis=0)
+    return f, float((f * f).sum())
+
+
+def _similarity_pq(f: np.ndarray, norm: float, current: np.ndarray):
+    """p, q (B,) float64 of :func:`similarity_to` for the centred reference ``f`` of squared
+    norm ``norm`` (N > 1).  One definition for the batched and the single-face paths, so that
+    both round alike (the correlations are numpy matrix products, whose summation order is
+    the BLAS library's)."""
+    t = current.astype(np.float64)
+    t -= np.add.reduce(t, axis=1, keepdims=True) / t.shape[1]  # t.mean(axis=1), leaner
+    if norm == 0:
+        return np.ones(current.shape[0]), np.zeros(current.shape[0])
+    p = (t[:, :, 0] @ f[:, 0] + t[:, :, 1] @ f[:, 1]) / norm
+    q = (t[:, :, 1] @ f[:, 0] - t[:, :, 0] @ f[:, 1]) / norm
+    return p, q
 
 
 def as_boxes(boxes) -> np.ndarray:
@@ -89,6 +101,10 @@ class ShapePredictor:
         self.model = model
         n2 = 2 * model.n_landmarks
         self._mean = model.mean_shape.astype(np.float32)
+        self._ref, self._ref_norm = _centred(self._mean)  # similarity_to's, for one face
+        self._pools = [(np.ascontiguousarray(c.anchor_idx, dtype=np.intp),
+                        np.ascontiguousarray(c.deltas, dtype=np.float32))
+                       for c in model.cascades]
         # flattened per cascade for single-gather access: (T*S,) indices and (T*L, 2N) leaves
         self._flat = []
         for c in model.cascades:
@@ -109,7 +125,34 @@ class ShapePredictor:
         bottom).  Round with :func:`hwcodesign.ert.metrics.round_like_dlib` to get dlib's
         integer points.
         """
+        if self.backend == "c":
+            img, b = np.asarray(image), as_boxes(boxes)
+            if len(b) == 1 and img.dtype == np.uint8 and img.ndim == 2:
+                return self._predict_one(np.ascontiguousarray(img), b[0])
         return self.predict_many([(image, boxes)])
+
+    def _predict_one(self, image: np.ndarray, box: np.ndarray) -> np.ndarray:
+        """One face, every cascade in one C call (``cascade_one``): the batched path's very
+        arithmetic without its per-cascade numpy overhead, which dominates for one face."""
+        n = self.model.n_landmarks
+        left, top = float(box[0]), float(box[1])
+        geometry = np.array([left, top, float(box[2]) - left, float(box[3]) - top])
+        current = self._mean.reshape(-1).copy()
+        height, width = image.shape
+        shape = current.reshape(1, n, 2)
+        p, q = 1.0, 0.0  # the identity for a single landmark, as similarity_to
+        for cas, (anchor, deltas), (idx1, idx2, thresh, leaves, _, _) in zip(
+                self.model.cascades, self._pools, self._flat):
+            if n > 1:
+                pq = _similarity_pq(self._ref, self._ref_norm, shape)
+                p, q = float(pq[0][0]), float(pq[1][0])
+            _c_cascade_one(image, width, height, geometry, p, q, anchor, deltas, idx1, idx2,
+                           thresh, leaves, cas.n_trees, cas.depth, current)
+        out = np.empty((1, n, 2))
+        unit = current.reshape(n, 2).astype(np.float64)
+        out[0, :, 0] = geometry[2] * unit[:, 0] + left
+        out[0, :, 1] = geometry[3] * unit[:, 1] + top
+        return out
 
     def predict_many(self, items: Iterable[tuple[np.ndarray, Sequence]]) -> np.ndarray:
         """Predict a batch that spans several images: ``items`` is [(gray image, boxes), ...];

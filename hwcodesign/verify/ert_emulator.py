@@ -24,6 +24,9 @@ COUNTER_KEYS = ("transform_macs", "feature_macs", "comparisons", "leaf_adds", "i
 #: counted as well (every cascade) when the model has leaf codebooks: DL coefficient adds into
 #: the L-vector, DL dictionary-product MACs, and codeword / atom bytes read
 CODEBOOK_KEYS = ("code_adds", "decode_macs", "bytes_codebook")
+#: up to this many faces a batch gathers its leaves (:func:`_accumulate_gathered`); more share
+#: one pass over the leaf table (:func:`_accumulate`)
+GATHER_FACES = 4
 
 
 def index_bytes(count: int) -> int:
@@ -153,10 +156,13 @@ def emulate(fixed: FixedERT, images, boxes=None, counters: Counters | None = Non
                 index_bytes(code.size) + (spec.code_bits + 7) // 8)
             count["bytes_codebook"] += faces * 2 * n * code.size * ((spec.atom_bits + 7) // 8)
         else:
-            leaves = _leaf_matrix(cas)
             chosen = leaf + (np.arange(t) * (n_split + 1))
-            flat_cur = _accumulate(flat_cur, leaves, chosen, cas.leaf_shift, acc_bits,
-                                   spec.acc_overflow)
+            if faces <= GATHER_FACES:
+                flat_cur = _accumulate_gathered(flat_cur, cas, chosen, acc_bits,
+                                                spec.acc_overflow)
+            else:
+                flat_cur = _accumulate(flat_cur, _leaf_matrix(cas), chosen, cas.leaf_shift,
+                                       acc_bits, spec.acc_overflow)
             count["leaf_adds"] += faces * t * 2 * n
             if code is None:
                 count["bytes_leaves"] += faces * t * 2 * n * leaf_bytes
@@ -234,6 +240,17 @@ def _accumulate(cur, leaves, chosen, shift, bits, overflow):
         half = matrix.shape[1] // 2
         total = (total[:, :half] << np.int64(k)) + total[:, half:]
     total <<= np.int64(shift)
+    return wrap(cur + total, bits) if overflow == "wrap" else sat(cur + total, bits)
+
+
+def _accumulate_gathered(cur, cas, chosen, bits, overflow):
+    """:func:`_accumulate` for a few faces: the chosen leaves (B, T) gathered as int64 and
+    summed (exact, the same integers), then shifted and the overflow rule applied once.  For one
+    face this reads T leaves instead of the whole (T·L, 2N) leaf table that the one-hot product
+    streams through."""
+    values = cas.leaf_values.reshape(-1, cas.leaf_values.shape[-1])
+    total = values[chosen].sum(axis=1)
+    total <<= np.int64(cas.leaf_shift)
     return wrap(cur + total, bits) if overflow == "wrap" else sat(cur + total, bits)
 
 

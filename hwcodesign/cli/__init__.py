@@ -1,7 +1,7 @@
 """The ``hwcodesign`` command: a thin layer over the package.
 
 One module per command group (:mod:`.landmarks`, :mod:`.train`, :mod:`.export`,
-:mod:`.verify`, :mod:`.cnn`, :mod:`.explore`, :mod:`.data`); each command is a
+:mod:`.verify`, :mod:`.cnn`, :mod:`.explore`, :mod:`.data`, :mod:`.dsm`); each command is a
 :class:`~hwcodesign.cli.base.Command` with ``add_arguments(parser)`` and ``run(args)``, and
 :data:`COMMANDS` is the one table that builds the parser.  Building it imports neither torch nor
 optuna (command modules import the library inside ``run``).  Errors a user can cause are
@@ -16,13 +16,14 @@ import sys
 
 from .. import __version__
 from ..errors import HwcodesignError
-from . import cnn, data, explore, export, landmarks, train, verify
+from . import cnn, data, dsm, explore, export, landmarks, train, verify
 
 __all__ = ["COMMANDS", "build_parser", "exit_code", "main"]
 
 #: every command, in the order ``hwcodesign --help`` lists them
 COMMANDS = (landmarks.Info, landmarks.Predict, landmarks.Demo, landmarks.Test, train.Train,
-            export.Export, verify.Verify, cnn.Macs, cnn.Compress, explore.Explore, data.Data)
+            export.Export, verify.Verify, cnn.Macs, cnn.Compress, explore.Explore, data.Data,
+            dsm.Dsm)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -53,6 +53,25 @@ def _ert_model(study_dir: Path, record: dict, space, evaluator):
     return evaluator.train(record["params"])
 
 
+def trial_models(study_dir, which: str) -> tuple[dict, object, object]:
+    """(record, float ERTModel, FixedERT) of trial ``which`` (``best`` or a number) of the ERT
+    exploration in ``study_dir``: the model the trial trained (or trained again, identically)
+    and its quantized form with the trial's spec and leaf codebook.  The float model is the
+    one the fixed-point one approximates (with a leaf codebook, its decoded leaves)."""
+    from .objectives import ERTEvaluator, build_fixed
+
+    study_dir = Path(study_dir)
+    data = load_results(study_dir)
+    space = space_from_mapping(data["space"], f"{study_dir} (stored space)")
+    if space.kind == "cnn":
+        raise ConfigError(f"{study_dir} explores CNNs; landmarks need an ERT study")
+    record = pick_trial(data["trials"], space, which)
+    evaluator = ERTEvaluator(space, int(record["metrics"].get("train_threads", 1)))
+    model = _ert_model(study_dir, record, space, evaluator)
+    float_model, fixed, _ = build_fixed(model, record["params"], evaluator.faces.train)
+    return record, float_model, fixed
+
+
 def export_trial(study_dir, which: str, out_dir, *, allow_outside: bool = False
                  ) -> tuple[Path, str]:
     """Export trial ``which`` of the exploration in ``study_dir`` to ``out_dir``; return (path,

@@ -1,0 +1,166 @@
+"""``hwcodesign dsm bench``: frames per second and milliseconds per stage (decode, detect, track,
+landmarks, metrics, write) of the monitor for each backend and detection interval K, side by
+side, in the same process, with the deliverable's UPAT pipeline (dlib HOG on every frame, dlib's
+68-point predictor, EAR and its consecutive-frame counter: :func:`upat_pipeline`).
+
+Times are wall-clock seconds of the whole loop, decoding included; with ``video`` the annotated
+video is written too (to a temporary file).  Each run decodes the clip again.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ConfigError
+from .backends import BACKENDS
+from .metrics import LEFT_EYE, RIGHT_EYE, eye_aspect_ratio
+from .models import load_model
+from .options import DSMOptions
+from .runner import STAGES, run_session
+from .sources import open_source
+
+DEFAULT_KS = (1, 2, 5)
+
+
+@dataclass
+class BenchRow:
+    """One run: what ran, its frames per second and mean milliseconds per stage."""
+
+    name: str
+    backend: str
+    detect_every: int | None
+    frames: int
+    fps: float
+    stages_ms: dict = field(default_factory=dict)
+    video: bool = False
+
+    def to_dict(self) -> dict:
+        """The row as plain data."""
+        return {"name": self.name, "backend": self.backend, "detect_every": self.detect_every,
+                "frames": self.frames, "fps": round(self.fps, 2), "video": self.video,
+                "stages_ms": {k: (None if v is None else round(v, 3))
+                              for k, v in self.stages_ms.items()}}
+
+
+def upat_pipeline(video, *, model_path=None, max_frames: int | None = None,
+                  ear_closed: float = 0.25, alarm_frames: int = 48) -> BenchRow:
+    """The deliverable's UPAT DSM loop as it describes it: grey frame -> dlib HOG detector on
+    every frame -> dlib 68-point predictor on the first face -> EAR of both eyes -> a counter of
+    consecutive frames below ``ear_closed``, alarm at ``alarm_frames``.  Needs dlib."""
+    try:
+        import dlib
+    except ImportError:
+        raise ConfigError("the UPAT pipeline needs dlib: pip install dlib-bin") from None
+    from ..resources import resolve_model
+
+    detector = dlib.get_frontal_face_detector()
+    predictor = dlib.shape_predictor(os.fspath(model_path or resolve_model("dlib-68")))
+    source = open_source(video, max_frames=max_frames)
+    totals = dict.fromkeys(("decode", "detect", "landmarks", "metrics"), 0.0)
+    frames, counter, clock = 0, 0, time.perf_counter
+    start = clock()
+    iterator = iter(source)
+    while True:
+        t0 = clock()
+        frame = next(iterator, None)
+        t1 = clock()
+        if frame is None:
+            break
+        rects = detector(frame.gray, 0)
+        t2 = clock()
+        points = None
+        if len(rects):
+            shape = predictor(frame.gray, rects[0])
+            points = np.array([(p.x, p.y) for p in shape.parts()], dtype=np.float64)
+        t3 = clock()
+        if points is not None:
+            ear = (eye_aspect_ratio(points[LEFT_EYE]) + eye_aspect_ratio(points[RIGHT_EYE])) / 2
+            counter = counter + 1 if ear < ear_closed else 0
+            _ = counter >= alarm_frames
+        t4 = clock()
+        for k, dt in zip(totals, (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
+            totals[k] += dt * 1e3
+        frames += 1
+    seconds = clock() - start
+    source.close()
+    return BenchRow("UPAT (dlib HOG every frame + dlib 68)", "dlib", 1, frames,
+                    frames / seconds if seconds > 0 else 0.0,
+                    {k: totals.get(k, 0.0) / max(1, frames) if k in totals else 0.0
+                     for k in STAGES})
+
+
+def monitor_row(video, tracker_factory, options: DSMOptions, *, backend: str, k: int,
+                max_frames: int | None = None, with_video: bool = False) -> BenchRow:
+    """One run of the monitor (no JSON, report or console; the annotated video with
+    ``with_video``)."""
+    from .annotate import VideoSink
+
+    source = open_source(video, max_frames=max_frames)
+    tracker = tracker_factory()
+    with tempfile.TemporaryDirectory(prefix="hwcodesign-bench-") as tmp:
+        sinks = [VideoSink(Path(tmp) / "annotated.mp4", source.fps, source.size)] \
+            if with_video else []
+        summary = run_session(source, tracker, options, sinks=sinks)
+    return BenchRow(f"monitor {backend} K={k}" + (" +video" if with_video else ""), backend, k,
+                    summary["frames"], summary["fps"] or 0.0, dict(summary["latency_ms"]),
+                    with_video)
+
+
+def run_bench(video, *, backends=("float", "fixed"), ks=DEFAULT_KS, model="dlib-68",
+              detector: str = "auto", options: DSMOptions | None = None,
+              max_frames: int | None = None, with_video: bool = False, upat: bool = True,
+              work_dir=None, mtcnn_weights=None, mtcnn_checkpoints=None,
+              progress=None) -> list[BenchRow]:
+    """The UPAT pipeline (with ``upat``) and the monitor for every backend x K (``with_video``
+    adds a run with the annotated video at the largest K); ``progress`` gets each row as it is
+    measured."""
+    from .monitor import build_tracker
+
+    unknown = [b for b in backends if b not in BACKENDS]
+    if unknown:
+        raise ConfigError(f"unknown backend {unknown[0]!r} (backends: {', '.join(BACKENDS)})")
+    if not ks or any(int(k) < 1 for k in ks):
+        raise ConfigError("--detect-every values must be integers >= 1")
+    options = options or DSMOptions()
+    landmark_model = load_model(model) if isinstance(model, (str, os.PathLike)) else model
+    rows = []
+
+    def add(row: BenchRow) -> None:
+        rows.append(row)
+        if progress is not None:
+            progress(row)
+
+    if upat:
+        add(upat_pipeline(video, max_frames=max_frames))
+    with tempfile.TemporaryDirectory(prefix="hwcodesign-bench-") as tmp:
+        work = Path(work_dir) if work_dir else Path(tmp)
+        for backend in backends:
+            built = build_tracker(landmark_model, backend=backend, detector=detector,
+                                  options=options, work_dir=work, mtcnn_weights=mtcnn_weights,
+                                  mtcnn_checkpoints=mtcnn_checkpoints)  # exports once
+            runs = [(int(k), False) for k in ks] + ([(int(max(ks)), True)] if with_video else [])
+            for k, video_out in runs:
+                opts = DSMOptions.from_mapping({**options.to_dict(), "detect_every": k})
+                add(monitor_row(video, lambda opts=opts, built=built: built.fresh(opts), opts,
+                                backend=backend, k=k, max_frames=max_frames,
+                                with_video=video_out))
+    return rows
+
+
+def format_table(rows: list[BenchRow]) -> str:
+    """The rows as a text table, with each run's speed relative to the UPAT pipeline."""
+    base = next((r.fps for r in rows if r.name.startswith("UPAT")), None)
+    head = (f"{'pipeline':44s} {'frames':>6s} {'fps':>7s} {'x UPAT':>7s}  "
+            + " ".join(f"{s:>9s}" for s in STAGES) + "  (ms per frame)")
+    lines = [head]
+    for r in rows:
+        ratio = f"{r.fps / base:7.2f}" if base else "      -"
+        stages = " ".join(f"{r.stages_ms.get(s) or 0.0:9.2f}" for s in STAGES)
+        lines.append(f"{r.name:44s} {r.frames:6d} {r.fps:7.1f} {ratio}  {stages}")
+    return "\n".join(lines)

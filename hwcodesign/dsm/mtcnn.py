@@ -107,12 +107,13 @@ class MtcnnDetector:
         return {"name": self.name, "compressed_stages": self.compressed,
                 "min_face": self.min_face, "thresholds": list(self.thresholds)}
 
-    def detect(self, gray_or_bgr: np.ndarray) -> np.ndarray:
-        """Face boxes (n, 4) int64, inclusive, largest first (empty when none)."""
+    def detect(self, gray: np.ndarray, bgr: np.ndarray | None = None) -> np.ndarray:
+        """Face boxes (n, 4) int64, inclusive, largest first (empty when none), from the colour
+        frame ``bgr`` when given (MTCNN was trained on colour), else from ``gray``."""
         import cv2
         import torch
 
-        image = gray_or_bgr
+        image = gray if bgr is None else bgr
         if image.ndim == 2:
             image = cv2.cvtColor(image, cv2.COLOR_GRAY2RGB)
         else:

@@ -9,7 +9,10 @@ the current one's not being known when it is written).
 
 The record of a frame (:data:`FRAME_KEYS`) carries the deliverable's Figure 8 fields as JSON keys
 (session UUID, frame number from 1, frame UUID, frame timestamp, number of faces, eyes closed,
-yawning, looking left / right, alert) and the numbers behind them.
+yawning, looking left / right, alert) and the numbers behind them.  ``faces`` is the number the
+detector found on a detection frame, and 1 on a frame where the driver's face is followed
+(between detections, or through a detection that missed it); ``detected`` says whether the
+detector ran.
 """
 
 from __future__ import annotations
@@ -78,7 +81,8 @@ def header_record(session: Session, source, tracker, backend, options: DSMOption
 def frame_record(session: Session, frame, track, metrics, state, latency: dict) -> dict:
     """The JSON object of one frame (:data:`FRAME_KEYS`)."""
     pose = metrics.pose if metrics is not None else None
-    faces = track.faces if track.faces is not None else int(track.landmarks is not None)
+    # faces the detector found, or 1 for a face followed between (or despite) detections
+    faces = max(track.faces or 0, int(track.landmarks is not None))
     return {
         "type": "frame", "session_uuid": session.uuid, "frame_number": frame.index + 1,
         "frame_uuid": str(uuid.uuid4()), "frame_timestamp": session.frame_timestamp(frame.t),

@@ -151,3 +151,28 @@ def test_annotated_video_and_report(clip, tmp_path):
     assert json.loads((tmp_path / "report" / "summary.json").read_text())["frames"] == 36
     assert sorted(p.name for p in tmp_path.iterdir()) == ["annotated.mp4", "report",
                                                            "s.jsonl"]  # no temporary left
+
+
+def test_a_project_and_an_onnx_file_as_the_model(clip, backends, tmp_path):
+    """--model PROJECT runs the kernel, --model X.onnx its graph; each is hashed as read and
+    gives the landmarks of the backend that exported it."""
+    from hwcodesign.dsm.monitor import monitor
+
+    for name, path in (("kernel", backends["kernel"].project_dir),
+                       ("onnx-fixed", backends["onnx-fixed"].path)):
+        model = load_model(path)
+        assert model.kind == ("project" if name == "kernel" else "onnx")
+        assert model.n_landmarks == 68 and len(model.sha256) == 64
+        summary = monitor(clip, model=model, max_frames=4, jsonl=tmp_path / f"{name}.jsonl")
+        header, frames = read_jsonl(tmp_path / f"{name}.jsonl")[0], \
+            read_jsonl(tmp_path / f"{name}.jsonl")[1:-1]
+        assert header["backend"] == name and header["model"]["sha256"] == model.sha256
+        assert summary["frames"] == 4 and all(f["faces"] == 1 for f in frames)
+        if name == "kernel":  # a project records its spec; an ONNX file only its out_frac
+            assert header["quant_spec"]["out_frac"] == 8
+    from hwcodesign.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="use --backend kernel"):
+        make_backend("float", load_model(backends["kernel"].project_dir))
+    with pytest.raises(ConfigError, match="use --backend onnx-fixed"):
+        make_backend("onnx", load_model(backends["onnx-fixed"].path))

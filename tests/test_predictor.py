@@ -57,13 +57,14 @@ def test_batch_equals_one_face_at_a_time(dlib_model_path, shared_faces):
 
 def test_single_face_path_equals_batch_on_the_68_point_model(dlib_model_path, shared_faces,
                                                             native_helper):
-    """predict() on one box runs every cascade in one C call (cascade_one); it must give the
-    batched path's landmarks bit for bit."""
+    """One face runs every cascade in one C call (cascade_one); it must give the batched path's
+    landmarks (a batch of two runs that) bit for bit."""
     predictor = ShapePredictor(load_dat(dlib_model_path("shape_predictor_68_face_landmarks.dat")))
     for image, boxes in shared_faces:
         for box in boxes:
-            assert np.array_equal(predictor.predict(image, [box]),
-                                  predictor.predict_many([(image, [box])]))
+            batched = predictor.predict(image, [box, box])[:1]
+            assert np.array_equal(predictor.predict(image, [box]), batched)
+            assert np.array_equal(predictor.predict_many([(image, [box])]), batched)
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -78,7 +79,7 @@ def test_single_face_path_equals_batch_on_random_models(seed, native_helper):
                          dtype=np.uint8)
     for box in random_boxes(rng, *image.shape, 20):
         assert np.array_equal(predictor.predict(image, [box]),
-                              predictor.predict_many([(image, [box])]))
+                              predictor.predict(image, [box, box])[:1])
 
 
 def random_boxes(rng, height, width, count):

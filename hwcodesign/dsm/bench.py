@@ -4,7 +4,9 @@ side, in the same process, with the deliverable's UPAT pipeline (dlib HOG on eve
 68-point predictor, EAR and its consecutive-frame counter: :func:`upat_pipeline`).
 
 Times are wall-clock seconds of the whole loop, decoding included; with ``video`` the annotated
-video is written too (to a temporary file).  Each run decodes the clip again.
+video is written too (to a temporary file).  Each run decodes the clip again.  On a shared
+machine the load drifts, so the UPAT pipeline runs again before each backend's runs, and each
+row's ratio (``x UPAT``) is to the UPAT run just before it (``upat_fps``).
 """
 
 from __future__ import annotations
@@ -39,11 +41,19 @@ class BenchRow:
     fps: float
     stages_ms: dict = field(default_factory=dict)
     video: bool = False
+    upat_fps: float | None = None
+
+    @property
+    def ratio(self) -> float | None:
+        """Frames per second over the UPAT pipeline's, measured just before."""
+        return self.fps / self.upat_fps if self.upat_fps else None
 
     def to_dict(self) -> dict:
         """The row as plain data."""
         return {"name": self.name, "backend": self.backend, "detect_every": self.detect_every,
                 "frames": self.frames, "fps": round(self.fps, 2), "video": self.video,
+                "upat_fps": None if self.upat_fps is None else round(self.upat_fps, 2),
+                "x_upat": None if self.ratio is None else round(self.ratio, 3),
                 "stages_ms": {k: (None if v is None else round(v, 3))
                               for k, v in self.stages_ms.items()}}
 
@@ -117,9 +127,9 @@ def run_bench(video, *, backends=("float", "fixed"), ks=DEFAULT_KS, model="dlib-
               max_frames: int | None = None, with_video: bool = False, upat: bool = True,
               work_dir=None, mtcnn_weights=None, mtcnn_checkpoints=None,
               progress=None) -> list[BenchRow]:
-    """The UPAT pipeline (with ``upat``) and the monitor for every backend x K (``with_video``
-    adds a run with the annotated video at the largest K); ``progress`` gets each row as it is
-    measured."""
+    """For every backend: the UPAT pipeline (with ``upat``), then the monitor at every K
+    (``with_video`` adds a run writing the annotated video at the largest K); ``progress`` gets
+    each row as it is measured."""
     from .monitor import build_tracker
 
     unknown = [b for b in backends if b not in BACKENDS]
@@ -136,31 +146,35 @@ def run_bench(video, *, backends=("float", "fixed"), ks=DEFAULT_KS, model="dlib-
         if progress is not None:
             progress(row)
 
-    if upat:
-        add(upat_pipeline(video, max_frames=max_frames))
+    baseline = None
     with tempfile.TemporaryDirectory(prefix="hwcodesign-bench-") as tmp:
         work = Path(work_dir) if work_dir else Path(tmp)
         for backend in backends:
+            if upat:
+                row = upat_pipeline(video, max_frames=max_frames)
+                row.upat_fps = baseline = row.fps
+                add(row)
             built = build_tracker(landmark_model, backend=backend, detector=detector,
                                   options=options, work_dir=work, mtcnn_weights=mtcnn_weights,
                                   mtcnn_checkpoints=mtcnn_checkpoints)  # exports once
             runs = [(int(k), False) for k in ks] + ([(int(max(ks)), True)] if with_video else [])
             for k, video_out in runs:
                 opts = DSMOptions.from_mapping({**options.to_dict(), "detect_every": k})
-                add(monitor_row(video, lambda opts=opts, built=built: built.fresh(opts), opts,
-                                backend=backend, k=k, max_frames=max_frames,
-                                with_video=video_out))
+                row = monitor_row(video, lambda opts=opts, built=built: built.fresh(opts), opts,
+                                  backend=backend, k=k, max_frames=max_frames,
+                                  with_video=video_out)
+                row.upat_fps = baseline
+                add(row)
     return rows
 
 
 def format_table(rows: list[BenchRow]) -> str:
-    """The rows as a text table, with each run's speed relative to the UPAT pipeline."""
-    base = next((r.fps for r in rows if r.name.startswith("UPAT")), None)
+    """The rows as a text table, with each run's speed relative to the UPAT run before it."""
     head = (f"{'pipeline':44s} {'frames':>6s} {'fps':>7s} {'x UPAT':>7s}  "
             + " ".join(f"{s:>9s}" for s in STAGES) + "  (ms per frame)")
     lines = [head]
     for r in rows:
-        ratio = f"{r.fps / base:7.2f}" if base else "      -"
+        ratio = f"{r.ratio:7.2f}" if r.ratio else "      -"
         stages = " ".join(f"{r.stages_ms.get(s) or 0.0:9.2f}" for s in STAGES)
         lines.append(f"{r.name:44s} {r.frames:6d} {r.fps:7.1f} {ratio}  {stages}")
     return "\n".join(lines)

@@ -91,7 +91,8 @@ class DriverStateMachine:
     def __init__(self, options: DSMOptions | None = None):
         self.options = o = options or DSMOptions()
         self.baseline = Baseline(o)
-        self.perclos = TimeFraction(o.perclos_window_s, 4)  # certain; EAR-closed, P70, P80
+        self.perclos = TimeFraction(o.perclos_window_s, 2)  # certain; closed by EAR
+        self.perclos_closure = TimeFraction(o.perclos_window_s, 3)  # calibrated; P70, P80
         self.blink_times = EventTimes(o.perclos_window_s)
         self.yawn_times = EventTimes(o.yawn_break_window_s)
         self._closed, self._distracted, self._no_face = _Timer(), _Timer(), _Timer()
@@ -133,17 +134,19 @@ class DriverStateMachine:
         # PERCLOS: the previous frame's state held until now
         if self._prev is not None:
             self.perclos.add(self._prev[0], t, self._prev[1])
+            self.perclos_closure.add(self._prev[0], t, self._prev[2])
         known = closure is not None
-        self._prev = (t, (1.0 if certain else 0.0, 1.0 if state == "closed" else 0.0,
-                          1.0 if known and closure >= 0.7 else 0.0,
-                          1.0 if known and closure >= 0.8 else 0.0))
+        self._prev = (t, (1.0 if certain else 0.0, 1.0 if state == "closed" else 0.0),
+                      (1.0 if known else 0.0, 1.0 if known and closure >= 0.7 else 0.0,
+                       1.0 if known and closure >= 0.8 else 0.0))
         self._eyes(state, t, events)
         self._yawn(obs, t, events)
         looking_left, looking_right, distracted = self._head(obs, t, events)
         self._no_face.update(not obs.face, t)
         self._switch("NO_FACE", self._no_face.lasted(t, o.no_face_s), t, events)
         full = self.perclos.is_full(t)
-        ear_f, p70, p80 = self.perclos.fractions(t)
+        (ear_f,) = self.perclos.fractions(t)
+        p70, p80 = self.perclos_closure.fractions(t)
         perclos = {"ear": ear_f, "p70": p70, "p80": p80, "valid": full}
         self._switch("DROWSY", full and ear_f is not None and ear_f > o.perclos_alarm, t, events)
         blinks_in_window = self.blink_times.count(t)

@@ -74,6 +74,7 @@ class MtcnnDetector:
     The nets run with ``threads`` torch threads (restored afterwards)."""
 
     name = "mtcnn"
+    uses_color = True
 
     def __init__(self, *, weights_dir: str | os.PathLike | None = None,
                  checkpoints: Mapping[str, str | os.PathLike] | None = None,

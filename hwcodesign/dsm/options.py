@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..config import Choice, Config, Integer, Nullable, Real
+from ..config import Boolean, Choice, Config, Integer, Nullable, Real
 
 _SECONDS = Real(0, None, closed="neither", as_float=True,
                 description="a number of seconds > 0")
@@ -65,10 +65,14 @@ class DSMOptions(Config):
       in between the box follows the previous shape.
     - ``detect_width`` 480: frames wider than this are shrunk for the detector only
       (landmarks always use the full frame).
+    - with a track, ``roi_detect`` (true) detects in the region around it first: the box
+      grown by ``roi_margin`` 0.5 of its side on every side, scaled so that the face is
+      ``roi_face_px`` 120 pixels wide (dlib's HOG finds faces of 80 pixels and more).
     - a tracked shape is implausible, and a detection runs at once, when its box is smaller
-      than ``min_face_px`` 40, less than ``min_inside`` 0.6 of it lies in the frame, its centre
-      moved more than ``max_jump`` 0.35 box widths or its size changed by more than
-      ``max_scale_change`` 0.3 since the previous frame.
+      than ``min_face_px`` 40 (also the smallest face the Haar and MTCNN detectors look for,
+      in pixels of the detector's frame), less than ``min_inside`` 0.6 of it lies in the
+      frame, its centre moved more than ``max_jump`` 0.35 box widths or its size changed by
+      more than ``max_scale_change`` 0.3 since the previous frame.
     - ``lost_after_misses`` 2: the track is dropped after this many detections in a row that
       found no face.
     """
@@ -99,6 +103,9 @@ class DSMOptions(Config):
     no_face_s: float = 1.0
     detect_every: int = 5
     detect_width: int = 480
+    roi_detect: bool = True
+    roi_margin: float = 0.5
+    roi_face_px: int = 120
     min_face_px: float = 40.0
     min_inside: float = 0.6
     max_jump: float = 0.35
@@ -133,6 +140,9 @@ class DSMOptions(Config):
         "no_face_s": _SECONDS,
         "detect_every": Integer(1, None),
         "detect_width": Integer(64, None),
+        "roi_detect": Boolean(),
+        "roi_margin": Real(0, 4, as_float=True),
+        "roi_face_px": Integer(40, None),
         "min_face_px": _POSITIVE,
         "min_inside": Real(0, 1, as_float=True),
         "max_jump": _POSITIVE,

@@ -170,7 +170,9 @@ def run_session(source, tracker, options: DSMOptions, *, sinks: Sequence = (),
                 sink.frame(record, frame, track, metrics)
             if console is not None and (next_console is None or frame.t >= next_console):
                 console(console_line(record))
-                next_console = (next_console or frame.t) + 1.0
+                next_console = (frame.t if next_console is None else next_console) + 1.0
+                while next_console <= frame.t:  # after a gap in the timestamps
+                    next_console += 1.0
             pending_write = (clock() - t2) * 1e3
             for k in STAGES:
                 totals[k] += latency[k]

@@ -9,6 +9,10 @@ box sits differently on the face than dlib's HOG box the 68-point model learned 
 detection the landmarks are predicted once more in the box their first shape gives (not for
 HOG, whose boxes are that convention).
 
+Periodic detections look around the track first (a region ``roi_margin`` of the box's side
+larger on every side, scaled so that the face is ``roi_face_px`` wide): much cheaper than the
+whole frame, which is searched only without a track or when the region has no face.
+
 A shape is implausible (options in :class:`~hwcodesign.dsm.options.DSMOptions`) when its box is
 smaller than ``min_face_px``, less than ``min_inside`` of it lies in the frame, or, against the
 previous frame's box, its centre moved more than ``max_jump`` box sides or its side changed by
@@ -109,25 +113,53 @@ class FaceTracker:
         return out
 
     # -- detection -------------------------------------------------------------------
-    def _detect(self, gray: np.ndarray, bgr: np.ndarray) -> np.ndarray:
-        """Boxes in full-frame coordinates, the detector running on a frame shrunk to at most
-        ``detect_width`` pixels wide."""
+    def _detect(self, gray: np.ndarray, bgr: np.ndarray | None) -> np.ndarray:
+        """Boxes in full-frame coordinates.  With a track (and ``roi_detect``), the detector
+        first looks around it only, the region scaled so that the face is ``roi_face_px``
+        wide; where that finds none, or without a track, it looks at the whole frame shrunk to
+        at most ``detect_width`` pixels wide."""
+        if self.box is not None and self.options.roi_detect:
+            boxes = self._detect_in(gray, bgr, self._roi(gray.shape))
+            if len(boxes):
+                return boxes
+        return self._detect_in(gray, bgr, None)
+
+    def _roi(self, shape: tuple) -> tuple[int, int, int, int]:
+        """The region around the track: the box grown by ``roi_margin`` of its side on every
+        side, within the frame (inclusive left, top, right, bottom)."""
+        height, width = shape
+        left, top, right, bottom = (int(v) for v in self.box)
+        margin = int(round(self.options.roi_margin * (right - left + 1)))
+        return (max(0, left - margin), max(0, top - margin), min(width - 1, right + margin),
+                min(height - 1, bottom + margin))
+
+    def _detect_in(self, gray: np.ndarray, bgr: np.ndarray | None, roi) -> np.ndarray:
         import cv2
 
-        width = gray.shape[1]
-        scale = min(1.0, self.options.detect_width / width)
-        if scale < 1.0:
-            size = (self.options.detect_width, max(1, round(gray.shape[0] * scale)))
-            small_gray = cv2.resize(gray, size, interpolation=cv2.INTER_AREA)
-            small_bgr = None if bgr is None else cv2.resize(bgr, size,
-                                                             interpolation=cv2.INTER_AREA)
+        o = self.options
+        if roi is None:
+            x0 = y0 = 0
+            scale = min(1.0, o.detect_width / gray.shape[1])
         else:
-            small_gray, small_bgr = gray, bgr
-        boxes = self.detector.detect(small_gray, small_bgr)
+            x0, y0, x1, y1 = roi
+            gray = gray[y0:y1 + 1, x0:x1 + 1]
+            bgr = None if bgr is None else bgr[y0:y1 + 1, x0:x1 + 1]
+            side = max(1, int(self.box[2] - self.box[0] + 1))
+            scale = min(1.0, o.roi_face_px / side)
+        if not getattr(self.detector, "uses_color", False):
+            bgr = None  # only resize what the detector reads
+        if scale < 1.0:
+            size = (max(1, round(gray.shape[1] * scale)), max(1, round(gray.shape[0] * scale)))
+            gray = cv2.resize(gray, size, interpolation=cv2.INTER_AREA)
+            bgr = None if bgr is None else cv2.resize(bgr, size, interpolation=cv2.INTER_AREA)
+        else:
+            gray = np.ascontiguousarray(gray)
+            bgr = None if bgr is None else np.ascontiguousarray(bgr)
+        boxes = np.asarray(self.detector.detect(gray, bgr), dtype=np.float64).reshape(-1, 4)
         self.detections += 1
-        if scale < 1.0 and len(boxes):
-            boxes = np.round(boxes / scale).astype(np.int64)
-        return np.asarray(boxes, dtype=np.int64).reshape(-1, 4)
+        if len(boxes):
+            boxes = boxes / scale + (x0, y0, x0, y0)
+        return np.round(boxes).astype(np.int64)
 
     def _choose(self, boxes: np.ndarray) -> np.ndarray:
         """The driver among several faces: the one overlapping the track most, else the

@@ -164,6 +164,10 @@ class ShapePredictor:
         n = self.model.n_landmarks
         if batch.n_faces == 0:
             return np.zeros((0, n, 2))
+        if batch.n_faces == 1 and self.backend == "c":
+            base, w, h = int(batch.base[0, 0]), int(batch.width[0, 0]), int(batch.height[0, 0])
+            return self._predict_one(batch.pixels[base:base + w * h].reshape(h, w),
+                                     batch.boxes[0])
         current = np.broadcast_to(self._mean, (batch.n_faces, n, 2)).copy()
         for cas, (idx1, idx2, thresh, leaves, split_base, leaf_base) in zip(self.model.cascades,
                                                                              self._flat):

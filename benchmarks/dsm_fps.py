@@ -6,6 +6,8 @@ K = 1, 2, 5, and each backend writing the annotated video at K = 5, with the per
 
 Goals (issue 15): float at K = 5 >= 5x the UPAT pipeline's fps without video output and >= 2x
 with the annotated video written; the fixed-point emulator backend >= 1x the UPAT pipeline.
+Each backend is compared with a UPAT run measured just before it, by wall-clock fps and by
+frames per CPU-second (steadier when other processes load the machine).
 
     python benchmarks/dsm_fps.py [--backends float fixed ...] [--max-frames N] [--json out.json]
 """
@@ -31,9 +33,10 @@ def check_goals(rows) -> list[str]:
                     and r.video == video), None)
         if row is None:
             continue
-        ratio = row.ratio
-        lines.append(f"  {row.name:30s} {ratio:5.2f}x UPAT (goal >= {goal:.0f}x: "
-                     f"{'met' if ratio >= goal else 'MISSED'})")
+        ratio, cpu = row.ratio, row.cpu_ratio
+        lines.append(f"  {row.name:30s} {ratio:5.2f}x UPAT wall-clock, {cpu:5.2f}x per "
+                     f"CPU-second (goal >= {goal:.0f}x: {'met' if ratio >= goal else 'MISSED'} / "
+                     f"{'met' if cpu >= goal else 'MISSED'})")
     return lines
 
 

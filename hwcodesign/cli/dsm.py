@@ -201,10 +201,13 @@ def run_bench(args) -> int:
     from ..dsm.bench import run_bench as bench
 
     video = args.video
-    if video is None:
-        from ..cnn.zoo import shared_data_dir
+    if video is None:  # the shared data folder, found as the tests find it (no torch import)
+        import os
 
-        video = shared_data_dir() / "videos" / _SHARED_CLIP.name
+        root = os.environ.get("HWCODESIGN_SHARED_DATA")
+        data = Path(root) if root else Path(__file__).resolve().parents[2].parent / "shared" \
+            / "data"
+        video = data / "videos" / _SHARED_CLIP.name
         if not Path(video).is_file():
             raise ConfigError(f"no video given and the shared clip {video} is not there")
     import importlib.util

@@ -6,7 +6,9 @@ side, in the same process, with the deliverable's UPAT pipeline (dlib HOG on eve
 Times are wall-clock seconds of the whole loop, decoding included; with ``video`` the annotated
 video is written too (to a temporary file).  Each run decodes the clip again.  On a shared
 machine the load drifts, so the UPAT pipeline runs again before each backend's runs, and each
-row's ratio (``x UPAT``) is to the UPAT run just before it (``upat_fps``).
+row's ratio (``x UPAT``) is to the UPAT run just before it (``upat_fps``).  Each row also
+gives its frames per CPU-second of this process (``cpu_fps``, all its threads): on a machine
+busy with other work the wall-clock rate varies from run to run, the CPU time much less.
 """
 
 from __future__ import annotations
@@ -42,11 +44,18 @@ class BenchRow:
     stages_ms: dict = field(default_factory=dict)
     video: bool = False
     upat_fps: float | None = None
+    cpu_fps: float | None = None
+    upat_cpu_fps: float | None = None
 
     @property
     def ratio(self) -> float | None:
         """Frames per second over the UPAT pipeline's, measured just before."""
         return self.fps / self.upat_fps if self.upat_fps else None
+
+    @property
+    def cpu_ratio(self) -> float | None:
+        """Frames per CPU-second over the UPAT pipeline's, measured just before."""
+        return self.cpu_fps / self.upat_cpu_fps if self.cpu_fps and self.upat_cpu_fps else None
 
     def to_dict(self) -> dict:
         """The row as plain data."""
@@ -54,6 +63,8 @@ class BenchRow:
                 "frames": self.frames, "fps": round(self.fps, 2), "video": self.video,
                 "upat_fps": None if self.upat_fps is None else round(self.upat_fps, 2),
                 "x_upat": None if self.ratio is None else round(self.ratio, 3),
+                "cpu_fps": None if self.cpu_fps is None else round(self.cpu_fps, 2),
+                "x_upat_cpu": None if self.cpu_ratio is None else round(self.cpu_ratio, 3),
                 "stages_ms": {k: (None if v is None else round(v, 3))
                               for k, v in self.stages_ms.items()}}
 
@@ -74,7 +85,7 @@ def upat_pipeline(video, *, model_path=None, max_frames: int | None = None,
     source = open_source(video, max_frames=max_frames)
     totals = dict.fromkeys(("decode", "detect", "landmarks", "metrics"), 0.0)
     frames, counter, clock = 0, 0, time.perf_counter
-    start = clock()
+    start, cpu_start = clock(), time.process_time()
     iterator = iter(source)
     while True:
         t0 = clock()
@@ -97,12 +108,12 @@ def upat_pipeline(video, *, model_path=None, max_frames: int | None = None,
         for k, dt in zip(totals, (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
             totals[k] += dt * 1e3
         frames += 1
-    seconds = clock() - start
+    seconds, cpu = clock() - start, time.process_time() - cpu_start
     source.close()
     return BenchRow("UPAT (dlib HOG every frame + dlib 68)", "dlib", 1, frames,
                     frames / seconds if seconds > 0 else 0.0,
                     {k: totals.get(k, 0.0) / max(1, frames) if k in totals else 0.0
-                     for k in STAGES})
+                     for k in STAGES}, cpu_fps=frames / cpu if cpu > 0 else None)
 
 
 def monitor_row(video, tracker_factory, options: DSMOptions, *, backend: str, k: int,
@@ -116,10 +127,12 @@ def monitor_row(video, tracker_factory, options: DSMOptions, *, backend: str, k:
     with tempfile.TemporaryDirectory(prefix="hwcodesign-bench-") as tmp:
         sinks = [VideoSink(Path(tmp) / "annotated.mp4", source.fps, source.size)] \
             if with_video else []
+        cpu_start = time.process_time()
         summary = run_session(source, tracker, options, sinks=sinks)
+        cpu = time.process_time() - cpu_start
     return BenchRow(f"monitor {backend} K={k}" + (" +video" if with_video else ""), backend, k,
                     summary["frames"], summary["fps"] or 0.0, dict(summary["latency_ms"]),
-                    with_video)
+                    with_video, cpu_fps=summary["frames"] / cpu if cpu > 0 else None)
 
 
 def run_bench(video, *, backends=("float", "fixed"), ks=DEFAULT_KS, model="dlib-68",
@@ -146,13 +159,13 @@ def run_bench(video, *, backends=("float", "fixed"), ks=DEFAULT_KS, model="dlib-
         if progress is not None:
             progress(row)
 
-    baseline = None
+    baseline = None  # (fps, cpu fps) of the last UPAT run
     with tempfile.TemporaryDirectory(prefix="hwcodesign-bench-") as tmp:
         work = Path(work_dir) if work_dir else Path(tmp)
         for backend in backends:
             if upat:
                 row = upat_pipeline(video, max_frames=max_frames)
-                row.upat_fps = baseline = row.fps
+                row.upat_fps, row.upat_cpu_fps = baseline = (row.fps, row.cpu_fps)
                 add(row)
             built = build_tracker(landmark_model, backend=backend, detector=detector,
                                   options=options, work_dir=work, mtcnn_weights=mtcnn_weights,
@@ -163,18 +176,23 @@ def run_bench(video, *, backends=("float", "fixed"), ks=DEFAULT_KS, model="dlib-
                 row = monitor_row(video, lambda opts=opts, built=built: built.fresh(opts), opts,
                                   backend=backend, k=k, max_frames=max_frames,
                                   with_video=video_out)
-                row.upat_fps = baseline
+                if baseline is not None:
+                    row.upat_fps, row.upat_cpu_fps = baseline
                 add(row)
     return rows
 
 
 def format_table(rows: list[BenchRow]) -> str:
     """The rows as a text table, with each run's speed relative to the UPAT run before it."""
-    head = (f"{'pipeline':44s} {'frames':>6s} {'fps':>7s} {'x UPAT':>7s}  "
-            + " ".join(f"{s:>9s}" for s in STAGES) + "  (ms per frame)")
+    head = (f"{'pipeline':40s} {'frames':>6s} {'fps':>6s} {'x UPAT':>6s} {'cpu fps':>7s} "
+            f"{'x UPAT':>6s}  " + " ".join(f"{s:>9s}" for s in STAGES) + "  (ms per frame)")
     lines = [head]
+
+    def num(v, width, digits):
+        return f"{v:{width}.{digits}f}" if v else "-".rjust(width)
+
     for r in rows:
-        ratio = f"{r.ratio:7.2f}" if r.ratio else "      -"
         stages = " ".join(f"{r.stages_ms.get(s) or 0.0:9.2f}" for s in STAGES)
-        lines.append(f"{r.name:44s} {r.frames:6d} {r.fps:7.1f} {ratio}  {stages}")
+        lines.append(f"{r.name:40s} {r.frames:6d} {r.fps:6.1f} {num(r.ratio, 6, 2)} "
+                     f"{num(r.cpu_fps, 7, 1)} {num(r.cpu_ratio, 6, 2)}  {stages}")
     return "\n".join(lines)

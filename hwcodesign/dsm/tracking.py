@@ -1,5 +1,7 @@
 """Detection every K frames and, in between, a box that follows the previous shape (as DEST's
 tracker does), with a sanity check that asks for a new detection when the shape is implausible.
+Without a track (at the start, after the face was lost) the detector runs on every frame until
+it finds a face.
 
 The tracked box is the box in which the model's mean shape best covers the previous shape:
 with centroid c and RMS radius r of the shape, and c0, r0 those of the mean shape in unit-box

@@ -165,3 +165,23 @@ def test_a_folder_of_frames_with_fps(videos, tmp_path, capsys):
     empty.mkdir()
     code, out = dsm("run", empty, capsys=capsys)
     assert code == 2 and "holds no images" in out.err
+
+
+def test_ctrl_c_ends_the_session_with_complete_outputs(videos, tmp_path, monkeypatch, capsys):
+    """How a camera session stops: KeyboardInterrupt ends it as the end of the input would."""
+    from hwcodesign.dsm import sources
+
+    real_iter = sources.VideoSource.__iter__
+
+    def interrupted(self):
+        for frame in real_iter(self):
+            if frame.index == 5:
+                raise KeyboardInterrupt
+            yield frame
+
+    monkeypatch.setattr(sources.VideoSource, "__iter__", interrupted)
+    code, out = dsm("run", videos / "single_face.mp4", "--jsonl", tmp_path / "c.jsonl",
+                    "--quiet", capsys=capsys)
+    assert code == 130 and "stopped by the user" in out.out
+    records = read_jsonl(tmp_path / "c.jsonl")
+    assert len(records) == 7 and records[-1]["interrupted"] is True

@@ -191,7 +191,7 @@ def run_dsm(args) -> int:
         print(f"warning: {warning}")
     written = [str(jsonl)] + [str(p) for p in (args.video_out, args.report) if p]
     print("-> " + ", ".join(written))
-    return 0
+    return 130 if summary["interrupted"] else 0
 
 
 def run_bench(args) -> int:

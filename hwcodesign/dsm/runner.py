@@ -123,14 +123,27 @@ def console_line(record: dict) -> str:
             f"blinks {record['blinks']}  yawns {record['yawns']}  alarms: {alarms}")
 
 
+def observe(frame, track, focal_px: float | None = None):
+    """(FaceMetrics or None, Observation) of a frame and its tracked face."""
+    if track.landmarks is None:
+        return None, Observation(frame.t, False)
+    height, width = frame.gray.shape[:2]
+    m = face_metrics(track.landmarks, width, height, focal_px)
+    pose = m.pose
+    return m, Observation(frame.t, True, m.ear, m.mar, pose.yaw if pose else None,
+                          pose.pitch if pose else None, pose.roll if pose else None)
+
+
 def run_session(source, tracker, options: DSMOptions, *, sinks: Sequence = (),
                 console: Callable[[str], None] | None = None,
                 clock: Callable[[], float] = time.perf_counter,
                 focal_px: float | None = None) -> dict:
     """Run the monitor over ``source``; every sink gets ``header(record)``, then
     ``frame(record, frame, track, metrics)`` per frame, then ``close(summary)`` (or
-    ``abort()`` when the session fails, so that nothing half-written is left).  ``console``
-    gets one line per second of video time.  Returns the summary record."""
+    ``abort()`` when the session fails, so that nothing half-written is left).  Ctrl-C
+    (KeyboardInterrupt) ends the session as the end of the input would, outputs complete,
+    with ``interrupted`` in the summary: it is how a camera session stops.  ``console`` gets
+    one line per second of video time.  Returns the summary record."""
     session = Session()
     machine = DriverStateMachine(options)
     header = header_record(session, source, tracker, tracker.backend, options)
@@ -142,45 +155,41 @@ def run_session(source, tracker, options: DSMOptions, *, sinks: Sequence = (),
         for sink in sinks:
             sink.header(header)
         iterator = iter(source)
-        while True:
-            t0 = clock()
-            frame = next(iterator, None)
-            decode_ms = (clock() - t0) * 1e3
-            if frame is None:
-                break
-            track = tracker.step(frame.gray, frame.bgr)
-            t1 = clock()
-            metrics = None
-            if track.landmarks is not None:
-                metrics = face_metrics(track.landmarks, frame.gray.shape[1],
-                                       frame.gray.shape[0], focal_px)
-            pose = metrics.pose if metrics is not None else None
-            obs = Observation(frame.t, metrics is not None,
-                              metrics.ear if metrics else None, metrics.mar if metrics else None,
-                              pose.yaw if pose else None, pose.pitch if pose else None,
-                              pose.roll if pose else None)
-            state = machine.update(obs)
-            metrics_ms = (clock() - t1) * 1e3
-            latency = {"decode": decode_ms, "detect": track.detect_ms, "track": track.track_ms,
-                       "landmarks": track.landmarks_ms, "metrics": metrics_ms,
-                       "write": pending_write}
-            record = frame_record(session, frame, track, metrics, state, latency)
-            t2 = clock()
-            for sink in sinks:
-                sink.frame(record, frame, track, metrics)
-            if console is not None and (next_console is None or frame.t >= next_console):
-                console(console_line(record))
-                next_console = (frame.t if next_console is None else next_console) + 1.0
-                while next_console <= frame.t:  # after a gap in the timestamps
-                    next_console += 1.0
-            pending_write = (clock() - t2) * 1e3
-            for k in STAGES:
-                totals[k] += latency[k]
-            frames += 1
-            with_face += metrics is not None
+        interrupted = False
+        try:
+            while True:
+                t0 = clock()
+                frame = next(iterator, None)
+                decode_ms = (clock() - t0) * 1e3
+                if frame is None:
+                    break
+                track = tracker.step(frame.gray, frame.bgr)
+                t1 = clock()
+                metrics, obs = observe(frame, track, focal_px)
+                state = machine.update(obs)
+                metrics_ms = (clock() - t1) * 1e3
+                latency = {"decode": decode_ms, "detect": track.detect_ms, "track": track.track_ms,
+                           "landmarks": track.landmarks_ms, "metrics": metrics_ms,
+                           "write": pending_write}
+                record = frame_record(session, frame, track, metrics, state, latency)
+                t2 = clock()
+                for sink in sinks:
+                    sink.frame(record, frame, track, metrics)
+                if console is not None and (next_console is None or frame.t >= next_console):
+                    console(console_line(record))
+                    next_console = (frame.t if next_console is None else next_console) + 1.0
+                    while next_console <= frame.t:  # after a gap in the timestamps
+                        next_console += 1.0
+                pending_write = (clock() - t2) * 1e3
+                for k in STAGES:
+                    totals[k] += latency[k]
+                frames += 1
+                with_face += metrics is not None
+        except KeyboardInterrupt:  # the user stopped it: end as if the input had ended
+            interrupted = True
         closing = machine.finish()
         summary = summary_record(session, machine, frames, with_face, totals,
-                                 clock() - started, tracker, source, closing)
+                                 clock() - started, tracker, source, closing, interrupted)
         for sink in sinks:
             sink.close(summary)
     except BaseException:
@@ -191,13 +200,17 @@ def run_session(source, tracker, options: DSMOptions, *, sinks: Sequence = (),
 
 
 def summary_record(session: Session, machine: DriverStateMachine, frames: int, with_face: int,
-                   totals: dict, seconds: float, tracker, source, closing: list) -> dict:
+                   totals: dict, seconds: float, tracker, source, closing: list,
+                   interrupted: bool = False) -> dict:
     """The session's last JSON line: counts, rates, alarms, mean latency per stage, fps."""
     warnings = [w for w in (getattr(source, "warning", None),) if w]
+    if interrupted:
+        warnings.append(f"stopped by the user (Ctrl-C) after {frames} frames")
     if frames == 0:
         warnings.append("no frame was processed")
     per_frame = {k: round(v / frames, 3) if frames else None for k, v in totals.items()}
-    return {"type": "summary", "session_uuid": session.uuid, "frames": frames,
+    return {"type": "summary", "session_uuid": session.uuid, "interrupted": interrupted,
+            "frames": frames,
             "frames_with_face": with_face, "processing_s": round(seconds, 3),
             "fps": round(frames / seconds, 2) if seconds > 0 and frames else None,
             **{**machine.summary(),

@@ -149,8 +149,13 @@ class CameraSource(FrameSource):
 
         super().__init__()
         self.name = f"camera {index}"
-        self._cap = cv2.VideoCapture(int(index))
-        ok, first = (self._cap.read() if self._cap.isOpened() else (False, None))
+        level = cv2.utils.logging.getLogLevel()
+        cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)  # our message instead
+        try:
+            self._cap = cv2.VideoCapture(int(index))
+            ok, first = (self._cap.read() if self._cap.isOpened() else (False, None))
+        finally:
+            cv2.utils.logging.setLogLevel(level)
         if not ok or first is None:
             self._cap.release()
             raise ConfigError(f"camera {index} cannot be opened (no camera with that index, "

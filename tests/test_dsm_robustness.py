@@ -65,8 +65,9 @@ def test_a_truncated_video_runs_to_where_it_breaks(bad_videos, tmp_path, capsys)
 
 
 def test_a_face_that_leaves_gives_no_face_events(videos, tmp_path, capsys):
+    # the face leaves at about 2.5 s (frame 66 of 169): 120 frames show it gone for 2 s
     code, _ = dsm("run", videos / "face_noface.mov", "--jsonl", tmp_path / "f.jsonl", "--quiet",
-                  capsys=capsys)
+                  "--max-frames", 120, capsys=capsys)
     assert code == 0
     records = read_jsonl(tmp_path / "f.jsonl")
     frames, summary = records[1:-1], records[-1]

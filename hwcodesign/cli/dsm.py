@@ -99,6 +99,8 @@ def _add_bench(sub) -> None:
 
 
 class Dsm(Command):
+    """``hwcodesign dsm run|bench`` (see the module notes)."""
+
     name = "dsm"
     help = "driver-state monitoring: run on a video/camera, or benchmark"
 

@@ -72,6 +72,8 @@ def _fixed(model: LandmarkModel, spec):
 
 
 class FloatBackend(LandmarkBackend):
+    """Our float predictor: dlib's arithmetic, float landmarks (rounded, dlib's integers)."""
+
     name = "float"
 
     def __init__(self, model: LandmarkModel, spec=None):
@@ -85,6 +87,9 @@ class FloatBackend(LandmarkBackend):
 
 
 class FixedBackend(LandmarkBackend):
+    """The bit-exact emulator of the fixed-point kernel: the model quantized to ``spec`` (or
+    the fixed form the model carries), landmarks Q out_frac / 2^out_frac."""
+
     name = "fixed"
 
     def __init__(self, model: LandmarkModel, spec=None):
@@ -99,6 +104,9 @@ class FixedBackend(LandmarkBackend):
 
 
 class KernelBackend(LandmarkBackend):
+    """The compiled HLS kernel of a project through its C driver (a non-project model is
+    exported into ``work_dir`` first); the same integers as the emulator."""
+
     name = "kernel"
 
     def __init__(self, model: LandmarkModel, spec=None, work_dir=None):
@@ -140,6 +148,9 @@ def export_kernel_project(fixed, out_dir) -> Path:
 
 
 class OnnxBackend(LandmarkBackend):
+    """onnxruntime (CPU, one thread) on the float ERT graph: an ``.onnx`` of that kind, or the
+    model exported into ``work_dir``."""
+
     name = "onnx"
     fixed_graph = False
 
@@ -184,11 +195,16 @@ class OnnxBackend(LandmarkBackend):
 
 
 class OnnxFixedBackend(OnnxBackend):
+    """onnxruntime on the fixed-point ERT graph (the emulator's integers)."""
+
     name = "onnx-fixed"
     fixed_graph = True
 
 
 class DlibBackend(LandmarkBackend):
+    """``dlib.shape_predictor`` itself, the reference: whole-pixel landmarks (its Python API
+    rounds them)."""
+
     name = "dlib"
     integer = True
 

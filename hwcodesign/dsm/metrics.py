@@ -23,6 +23,7 @@ a few hundredths on a small face, which is as much as a half-closed eye.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -116,11 +117,10 @@ def rotation_from_angles(yaw: float, pitch: float, roll: float) -> np.ndarray:
 
 def angles_from_rotation(r: np.ndarray) -> tuple[float, float, float]:
     """(yaw, pitch, roll) in degrees of a rotation R = Ry(a) Rx(b) Rz(c) (module notes)."""
-    b = np.arcsin(np.clip(-r[1, 2], -1.0, 1.0))
-    a = np.arctan2(r[0, 2], r[2, 2])
-    c = np.arctan2(r[1, 0], r[1, 1])
-    yaw, pitch, roll = np.degrees([-a, -b, c])
-    return float(yaw), float(pitch), float(roll)
+    b = math.asin(min(1.0, max(-1.0, -float(r[1, 2]))))
+    a = math.atan2(float(r[0, 2]), float(r[2, 2]))
+    c = math.atan2(float(r[1, 0]), float(r[1, 1]))
+    return -math.degrees(a), -math.degrees(b), math.degrees(c)
 
 
 def head_pose(points: np.ndarray, width: int, height: int,
@@ -144,8 +144,7 @@ def head_pose(points: np.ndarray, width: int, height: int,
     if tvec[2, 0] < 0:  # the face behind the camera: the mirror solution
         return None
     yaw, pitch, roll = angles_from_rotation(r)
-    return Pose(yaw, pitch, roll, tuple(float(v) for v in rvec.ravel()),
-                tuple(float(v) for v in tvec.ravel()))
+    return Pose(yaw, pitch, roll, tuple(rvec.ravel().tolist()), tuple(tvec.ravel().tolist()))
 
 
 @dataclass(frozen=True)
@@ -159,10 +158,24 @@ class FaceMetrics:
     pose: Pose | None
 
 
+_EYE_A, _EYE_B = [1, 2, 0], [5, 4, 3]
+_MOUTH_A, _MOUTH_B = [1, 2, 3, 0], [7, 6, 5, 4]
+#: the landmark pairs of every distance EAR and MAR use, in one gather: left eye (3),
+#: right eye (3), mouth (4)
+_FROM = np.concatenate([LEFT_EYE[_EYE_A], RIGHT_EYE[_EYE_A], INNER_MOUTH[_MOUTH_A]])
+_TO = np.concatenate([LEFT_EYE[_EYE_B], RIGHT_EYE[_EYE_B], INNER_MOUTH[_MOUTH_B]])
+
+
+def _ratio(heights: float, width: float, halves: float = 2.0) -> float:
+    return float(heights / (halves * width)) if width > 0 else 0.0
+
+
 def face_metrics(points: np.ndarray, width: int, height: int,
                  focal_px: float | None = None) -> FaceMetrics:
-    """Every measurement of a 68-point float shape (see the module notes)."""
+    """Every measurement of a 68-point float shape (see the module notes); the same values as
+    :func:`eye_aspect_ratio` and :func:`mouth_aspect_ratio`, all distances in one gather."""
     p = check_shape(points)
-    left, right = eye_aspect_ratio(p[LEFT_EYE]), eye_aspect_ratio(p[RIGHT_EYE])
-    return FaceMetrics(left, right, (left + right) / 2.0, mouth_aspect_ratio(p[INNER_MOUTH]),
+    d = _dist(p[_FROM], p[_TO]).tolist()
+    left, right = _ratio(d[0] + d[1], d[2]), _ratio(d[3] + d[4], d[5])
+    return FaceMetrics(left, right, (left + right) / 2.0, _ratio(d[6] + d[7] + d[8], d[9]),
                        head_pose(p, width, height, focal_px))

@@ -66,7 +66,7 @@ class DSMOptions(Config):
     - ``detect_width`` 480: frames wider than this are shrunk for the detector only
       (landmarks always use the full frame).
     - with a track, ``roi_detect`` (true) detects in the region around it first: the box
-      grown by ``roi_margin`` 0.5 of its side on every side, scaled so that the face is
+      grown by ``roi_margin`` 0.25 of its side on every side, scaled so that the face is
       ``roi_face_px`` 120 pixels wide (dlib's HOG finds faces of 80 pixels and more).
     - a tracked shape is implausible, and a detection runs at once, when its box is smaller
       than ``min_face_px`` 40 (also the smallest face the Haar and MTCNN detectors look for,
@@ -104,7 +104,7 @@ class DSMOptions(Config):
     detect_every: int = 5
     detect_width: int = 480
     roi_detect: bool = True
-    roi_margin: float = 0.5
+    roi_margin: float = 0.25
     roi_face_px: int = 120
     min_face_px: float = 40.0
     min_inside: float = 0.6

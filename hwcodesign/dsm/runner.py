@@ -209,12 +209,12 @@ def summary_record(session: Session, machine: DriverStateMachine, frames: int, w
     if frames == 0:
         warnings.append("no frame was processed")
     per_frame = {k: round(v / frames, 3) if frames else None for k, v in totals.items()}
+    state = machine.summary()
     return {"type": "summary", "session_uuid": session.uuid, "interrupted": interrupted,
             "frames": frames,
             "frames_with_face": with_face, "processing_s": round(seconds, 3),
             "fps": round(frames / seconds, 2) if seconds > 0 and frames else None,
-            **{**machine.summary(),
-               "alarm_log": [_round_event(e) for e in machine.summary()["alarm_log"]]},
+            **{**state, "alarm_log": [_round_event(e) for e in state["alarm_log"]]},
             "closing_events": [_round_event(e) for e in closing],
             "latency_ms": per_frame,
             "tracker": {"detections": tracker.detections,

@@ -5,7 +5,8 @@ SHARED FILE: fixtures used by several test modules live here; extend it, keep it
 
 * ``shared_data``: the shared test-data folder, ``$HWCODESIGN_SHARED_DATA`` if set, else
   ``<repo root>/../shared/data``; tests using it are skipped when it is absent.
-* ``dlib_faces``: ``shared_data / "dlib_faces"`` (dlib's example faces and imglab XML files).
+* ``dlib_faces``: ``shared_data / "dlib_faces"`` (dlib's example faces and imglab XML files),
+  or the copy the project carries (``models/dlib_faces``) when the shared folder is absent.
 * ``dlib_model_path``: a factory, ``dlib_model_path("shape_predictor_68_face_landmarks.dat")``,
   returning a model file of the installed ``face_recognition_models`` package (found without
   importing it); the test is skipped when the package or the file is missing.
@@ -39,12 +40,12 @@ def shared_data() -> Path:
 
 
 @pytest.fixture(scope="session")
-def dlib_faces(shared_data: Path) -> Path:
-    """dlib's example face images and imglab XML files (skips when absent)."""
-    folder = shared_data / "dlib_faces"
-    if not folder.is_dir():
-        pytest.skip(f"dlib face data not found: {folder}")
-    return folder
+def dlib_faces() -> Path:
+    """dlib's example face images and imglab XML files: the shared folder's, else the bundled
+    copy (a bare clone)."""
+    env = os.environ.get("HWCODESIGN_SHARED_DATA")
+    folder = (Path(env) if env else REPO_ROOT.parent / "shared" / "data") / "dlib_faces"
+    return folder if folder.is_dir() else REPO_ROOT / "models" / "dlib_faces"
 
 
 def _face_models_dir() -> Path | None:

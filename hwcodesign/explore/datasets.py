@@ -2,8 +2,11 @@
 
 ``default`` resolves to dlib's example faces: ``$HWCODESIGN_DATA`` (a folder holding
 ``dlib_faces/`` or the faces themselves), then ``$HWCODESIGN_SHARED_DATA`` (the test suite's
-variable), then ``../shared/data`` beside the repository.  The split is fixed: dlib's
-``training_with_face_landmarks.xml`` trains, ``testing_with_face_landmarks.xml`` validates.
+variable), then ``../shared/data`` beside the repository, then the copy the project carries
+(``models/dlib_faces``, installed as ``hwcodesign.models``), so that a bare clone runs.  A
+variable that is set must name the faces: it is an override, never skipped silently.  The split
+is fixed: dlib's ``training_with_face_landmarks.xml`` trains, ``testing_with_face_landmarks.xml``
+validates.
 """
 
 from __future__ import annotations
@@ -21,7 +24,8 @@ VALIDATION_XML = "testing_with_face_landmarks.xml"
 
 
 def default_faces_dir() -> Path:
-    """The folder of dlib's example faces (see the module notes); DatasetError if missing."""
+    """The folder of dlib's example faces (see the module notes); DatasetError when a variable
+    is set but names no such folder."""
     tried = []
     for var in ("HWCODESIGN_DATA", "HWCODESIGN_SHARED_DATA"):
         value = os.environ.get(var)
@@ -30,15 +34,23 @@ def default_faces_dir() -> Path:
                 tried.append(f"{cand} (${var})")
                 if (cand / TRAIN_XML).is_file():
                     return cand
+    if tried:
+        raise DatasetError("the default exploration data (dlib's example faces with "
+                           f"{TRAIN_XML}) was not found; looked in " + ", ".join(tried)
+                           + ". Set HWCODESIGN_DATA to the folder, or name data.train and "
+                           "data.validation in the search space")
     repo = Path(__file__).resolve().parents[2]
     cand = repo.parent / "shared" / "data" / "dlib_faces"
-    tried.append(str(cand))
     if (cand / TRAIN_XML).is_file():
         return cand
-    raise DatasetError("the default exploration data (dlib's example faces with "
-                       f"{TRAIN_XML}) was not found; looked in " + ", ".join(tried)
-                       + ". Set HWCODESIGN_DATA to the folder, or name data.train and "
-                       "data.validation in the search space")
+    return bundled_faces_dir()
+
+
+def bundled_faces_dir() -> Path:
+    """dlib's example faces as the project carries them (``models/dlib_faces``)."""
+    from ..resources import bundled
+
+    return bundled("models") / "dlib_faces"
 
 
 def resolve_xml(value: str, role: str) -> Path:

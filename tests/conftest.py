@@ -111,9 +111,10 @@ def _missing_references() -> list[str]:
             missing.append(what)
     if _face_models_dir() is None:
         missing.append("face_recognition_models")
-    if importlib.util.find_spec("hwcodesign.ert._native") is None:
-        missing.append("hwcodesign's compiled helper hwcodesign.ert._native (reinstall with a "
-                       "C compiler)")
+    for helper in ("_native", "_train"):
+        if importlib.util.find_spec(f"hwcodesign.ert.{helper}") is None:
+            missing.append(f"hwcodesign's compiled helper hwcodesign.ert.{helper} (reinstall "
+                           "with a C compiler)")
     compiler = os.environ.get("CXX") or "g++"
     if shutil.which(compiler) is None:
         missing.append(f"a C++ compiler ({compiler}) for the exported kernels")

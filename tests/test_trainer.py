@@ -223,3 +223,50 @@ def test_distilled_dataset_trains_through_the_cli(dlib_faces, dlib_model_path, t
     assert "leaves the dataset folder" in capsys.readouterr().err
     assert main(args + ["--allow-outside"]) == 0
     assert load_dat(out).n_landmarks == 68
+
+
+# ------------------------------------------------------------------ split search (_train.c)
+def _compiled_split_search():
+    if trainer_module._train is None:
+        pytest.skip("hwcodesign.ert._train is not built (reinstall with a C compiler)")
+    return trainer_module._train
+
+
+def test_split_sums_compiled_equal_the_numpy_twin_bit_for_bit():
+    """Empty nodes, a coordinate count that is no multiple of the kernel's tile, more samples
+    than one block, candidates that send every sample one way: the same float32 bits and
+    counts from the C kernel (any thread count) and from the numpy twin."""
+    compiled = _compiled_split_search()
+    rng = np.random.default_rng(5)
+    for samples, nodes, k, dim in ((700, 4, 7, 50), (300, 8, 20, 136), (5, 2, 1, 10)):
+        feat = rng.integers(0, 256, (samples, 40), dtype=np.uint8)
+        node_of = rng.integers(0, nodes - 1, samples)  # the last node stays empty
+        order = np.argsort(node_of, kind="stable").astype(np.intp)
+        starts = np.zeros(nodes + 1, dtype=np.intp)
+        np.cumsum(np.bincount(node_of, minlength=nodes), out=starts[1:])
+        i1 = rng.integers(0, 40, (nodes, k)).astype(np.intp)
+        i2 = rng.integers(0, 40, (nodes, k)).astype(np.intp)
+        th = rng.uniform(-70, 70, (nodes, k)).astype(np.float32)
+        th[0, 0] = 300  # nobody goes left
+        resid = (rng.normal(0, 1, (samples, dim)) * 10.0 ** rng.integers(-6, 2, (samples, 1))
+                 ).astype(np.float32)
+        twin = (np.empty((nodes, k + 1, dim), np.float32), np.empty((nodes, k + 1), np.int64))
+        trainer_module._split_sums_numpy(feat, order, starts, i1, i2, th, resid, *twin)
+        assert twin[1][0, 0] == 0 and (twin[1][-1] == 0).all()
+        for threads in (1, 2, 5):
+            out = (np.full((nodes, k + 1, dim), np.nan, np.float32),
+                   np.full((nodes, k + 1), -1, np.int64))
+            compiled.split_sums(feat, order, starts, i1, i2, th, resid, *out, threads)
+            assert out[0].tobytes() == twin[0].tobytes() and (out[1] == twin[1]).all()
+
+
+def test_same_model_for_every_thread_count_and_without_the_compiled_search(train_xml,
+                                                                           monkeypatch):
+    _compiled_split_search()
+    options = dict(SMALL, tree_depth=4, num_trees_per_cascade_level=8, random_seed=11)
+    models = {t: encode_dat(ERTTrainer(**dict(options, num_threads=t)).fit(train_xml))
+              for t in (1, 2, 3)}
+    monkeypatch.setattr(trainer_module, "_train", None)
+    models["numpy"] = encode_dat(ERTTrainer(**dict(options, num_threads=2)).fit(train_xml))
+    assert len(set(models.values())) == 1, {t: len(m) for t, m in models.items()}
+

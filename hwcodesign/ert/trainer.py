@@ -20,8 +20,12 @@ The algorithm, with dlib's options and defaults (:class:`TrainOptions`):
    missing from a sample's annotation count neither in the sums nor in the means), which is
    then added to those samples' current shapes.
 
-The split search for all candidate splits of a node is one matrix product of the go-left masks
-with the residuals (BLAS, all cores); pixel values are uint8, never float copies of images.
+The split search adds, per node and candidate, the residuals of the node's samples that go left,
+sample by sample in increasing sample order as dlib does (compiled in ``_train.c`` with the
+project's own threads taking small units of work, so a busy core slows it by its share only; a
+numpy twin adds in the same order).  No BLAS product is in the loop: the model does not depend
+on BLAS's thread scheduling or on the thread count.  Pixel values are uint8, never float copies
+of images.
 """
 
 from __future__ import annotations
@@ -47,6 +51,10 @@ try:
     from . import _native
 except ImportError:  # pragma: no cover - only without a C compiler at install time
     _native = None
+try:
+    from . import _train
+except ImportError:  # pragma: no cover - only without a C compiler at install time
+    _train = None
 
 
 @dataclass
@@ -154,9 +162,13 @@ class ERTTrainer:
         """Train on an imglab XML path or FaceSamples (ignored boxes are skipped);
         ``allow_outside`` lets the XML name images outside its folder."""
         batch, points = self._load(dataset, allow_outside)
-        threads = self.options.num_threads or os.cpu_count() or 1
-        with threadpool_limits(limits=threads):  # BLAS threads: the split search's product
+        with threadpool_limits(limits=1):  # no BLAS threads: the split search has its own
             return self._fit(batch, points)
+
+    @property
+    def threads(self) -> int:
+        """Threads of the split search (``num_threads``, 0 = every core)."""
+        return self.options.num_threads or os.cpu_count() or 1
 
     def _fit(self, faces: FaceBatch, points: np.ndarray) -> ERTModel:
         o = self.options
@@ -179,7 +191,7 @@ class ERTTrainer:
         state = _State(target_faces[face_of].reshape(-1, n2),
                        self._initial_shapes(rng, mean, target_faces, present_faces, face_of, r)
                        .reshape(-1, n2),
-                       np.repeat(present_faces[face_of], 2, axis=1))
+                       np.repeat(present_faces[face_of], 2, axis=1), self.threads)
         pool_region = self._pool_region(mean)
         progress = _Progress(o.progress, o.cascade_depth, o.num_trees_per_cascade_level)
         cascades = []
@@ -314,77 +326,60 @@ class ERTTrainer:
 
 class _State:
     """The samples during training and the two inner loops over them (compiled, with numpy
-    twins): candidate-split sums and leaf fitting.
+    twins that give the same bits): candidate-split sums and leaf fitting.
 
     A sample's shape is kept implicitly as ``target - resid``, so that only two float arrays
     per sample exist.  Where an annotation lacks a coordinate, ``target`` is made to follow the
     shape and ``resid`` stays zero: missing landmarks are never learned.
     """
 
-    MASK_FLOATS = 1 << 20  # 4 MB of split mask at a time
-
-    def __init__(self, target, current, present):
+    def __init__(self, target, current, present, threads: int = 1):
         """``target`` and ``current`` (S, D) float32; ``current`` is taken over as the
-        residual buffer.  ``present`` (S, D) bool."""
+        residual buffer.  ``present`` (S, D) bool; ``threads`` of the split search."""
         self.present = np.ascontiguousarray(present, dtype=np.uint8)
         self.target = np.ascontiguousarray(target, dtype=np.float32)
         np.copyto(self.target, current, where=~present)
         self.resid = np.ascontiguousarray(current, dtype=np.float32)
         np.subtract(self.target, self.resid, out=self.resid)
         self.all_present = bool(self.present.all())
+        self.threads = int(threads)
 
     def current(self, rows) -> np.ndarray:
         """The current shapes (len(rows), D) of the given samples."""
         return self.target[rows] - self.resid[rows]
 
     def scan(self, feat, node_of, i1, i2, th):
-        """Per node and candidate: left residual sums (nodes, k, D) and counts; per node:
-        residual sums (nodes, D) and sample counts.
+        """Per node and candidate: left residual sums (nodes, k, D) float32 and counts; per
+        node: residual sums (nodes, D) and sample counts.
 
-        One matrix product does it all: ``mask.T @ resid`` where row s of ``mask`` holds the
-        go-left indicators of the candidates of sample s's node (and a 1 for membership) and
-        zeros elsewhere -- BLAS runs it on every core far faster than row-by-row additions.
+        Each sum adds the node's samples in increasing sample order (float32), compiled or in
+        numpy: the same bits either way, for any thread count.
         """
         nodes, k = i1.shape
-        cols = nodes * (k + 1)
         i1 = np.ascontiguousarray(i1, dtype=np.intp)
         i2 = np.ascontiguousarray(i2, dtype=np.intp)
         th = np.ascontiguousarray(th, dtype=np.float32)
-        sums = np.zeros((cols, self.resid.shape[1]), dtype=np.float32)
-        counts = np.zeros(cols, dtype=np.int64)
-        chunk_counts = np.empty(cols, dtype=np.int64)
-        # the mask is built a block of samples at a time, to bound its memory
-        block = max(1, min(len(node_of), self.MASK_FLOATS // cols))
-        mask = np.empty((block, cols), dtype=np.float32)
-        for a in range(0, len(node_of), block):
-            b = min(a + block, len(node_of))
-            m = mask[:b - a]
-            self._fill_mask(feat[a:b], node_of[a:b], i1, i2, th, k, m, chunk_counts)
-            sums += m.T @ self.resid[a:b]
-            counts += chunk_counts
-        sums = sums.reshape(nodes, k + 1, -1)
-        counts = counts.reshape(nodes, k + 1)
+        order = np.argsort(node_of, kind="stable").astype(np.intp)
+        starts = np.zeros(nodes + 1, dtype=np.intp)
+        np.cumsum(np.bincount(node_of, minlength=nodes), out=starts[1:])
+        sums = np.empty((nodes, k + 1, self.resid.shape[1]), dtype=np.float32)
+        counts = np.empty((nodes, k + 1), dtype=np.int64)
+        if _train is not None:
+            _train.split_sums(feat, order, starts, i1, i2, th, self.resid, sums, counts,
+                              self.threads)
+        else:
+            _split_sums_numpy(feat, order, starts, i1, i2, th, self.resid, sums, counts)
         return sums[:, :k], counts[:, :k], sums[:, k], counts[:, k]
-
-    @staticmethod
-    def _fill_mask(feat, node_of, i1, i2, th, k, mask, counts) -> None:
-        if _native is not None:
-            _native.split_mask(feat, node_of, i1, i2, th, k, mask, counts)
-            return
-        rows = np.arange(len(node_of))[:, None]
-        go = feat[rows, i1[node_of]].astype(np.int16) - feat[rows, i2[node_of]] > th[node_of]
-        mask[:] = 0
-        cols = node_of[:, None] * (k + 1) + np.arange(k + 1)
-        mask[rows, cols] = np.concatenate([go, np.ones((len(node_of), 1), bool)], axis=1)
-        counts[:] = mask.sum(axis=0)
 
     def leaf_values(self, leaf_of, sums, counts, nu) -> np.ndarray:
         """nu * mean residual of each leaf's samples, per coordinate over the samples that have
         it (0 for an empty leaf), float32 (L, D)."""
         if not self.all_present:  # count, per coordinate, the samples that have it
-            member = np.zeros((len(leaf_of), len(sums)), dtype=np.float32)
-            member[np.arange(len(leaf_of)), leaf_of] = 1
-            counts = member.T @ self.present.astype(np.float32)
+            order = np.argsort(leaf_of, kind="stable")
+            ends = np.cumsum(np.bincount(leaf_of, minlength=len(sums)))
+            running = np.zeros((len(leaf_of) + 1, self.present.shape[1]), dtype=np.int64)
+            np.cumsum(self.present[order], axis=0, out=running[1:])
+            counts = running[ends] - running[np.concatenate([[0], ends[:-1]])]
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.where(counts > 0, nu * sums / counts, 0).astype(np.float32)
 
@@ -398,6 +393,23 @@ class _State:
         have = self.present.astype(bool)
         np.subtract(self.resid, step, out=self.resid, where=have)
         np.add(self.target, step, out=self.target, where=~have)
+
+
+def _split_sums_numpy(feat, order, starts, i1, i2, th, resid, sums, counts) -> None:
+    """The numpy twin of ``_train.split_sums`` (see :meth:`_State.scan`): every column's sum
+    is a cumulative float32 sum over the node's samples in ``order``, as the C code adds."""
+    k = i1.shape[1]
+    zero = np.zeros(resid.shape[1], dtype=np.float32)
+    for n in range(len(starts) - 1):
+        rows = order[starts[n]:starts[n + 1]]
+        f = feat[rows]
+        go = np.ones((len(rows), k + 1), dtype=bool)
+        go[:, :k] = f[:, i1[n]].astype(np.int16) - f[:, i2[n]] > th[n]
+        for j in range(k + 1):
+            chosen = resid[rows[go[:, j]]]
+            # + 0 as the C sum starts from +0.0 (only the sign of a zero can differ)
+            sums[n, j] = np.cumsum(chosen, axis=0)[-1] + zero if len(chosen) else zero
+            counts[n, j] = len(chosen)
 
 
 def _train_error(state: _State, samples: FaceBatch, chunk: int = 4096) -> float:

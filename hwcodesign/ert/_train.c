@@ -1,0 +1,240 @@
+/* The trainer's split search, compiled: per node and candidate split, the sum of the residuals
+ * of the node's samples that go left, and how many they are.
+ *
+ * Why not one BLAS product of go-left masks with the residuals (the earlier design): the masks
+ * are small, so multi-threaded BLAS spends its time synchronising, and its spinning threads
+ * stall whenever another process takes a core (measured 3.5-9x slower with one busy process on
+ * one of two cores).  Here the work is cut into small units that the project's own threads take
+ * from a shared counter: a thread whose core is taken simply takes fewer units, and no thread
+ * spins.
+ *
+ * Two passes, each over units taken from a counter.  First every sample's go-left indicator of
+ * each candidate of its node, as 0.0/1.0 (units: blocks of samples).  Then the sums (units: one
+ * node x one slice of WIDTH coordinates, all the node's candidates): a register tile of
+ * TILE_C candidates x TILE_V vectors runs over a block of KC samples, as a matrix product's
+ * kernel does, so it is about as fast as BLAS on one core.
+ *
+ * The bits do not depend on the thread count or on scheduling: every sum is one float32
+ * accumulation, by one thread, over the node's samples in increasing sample order,
+ * sum += r * g with g 0.0 or 1.0.  r * 1.0 is r, and adding r * 0.0 (a zero) leaves a sum as it
+ * is (a sum that starts at +0.0 never becomes -0.0), so each sum is the plain ordered sum of the
+ * left samples' residuals (finite numbers), which the trainer's numpy twin computes too.
+ *
+ * split_sums(feat, order, starts, i1, i2, th, resid, sums, counts, threads)
+ *     feat uint8 (S, P) feature-pool pixels; order intp (S,) the samples grouped by node, in
+ *     increasing order within a node; starts intp (nodes + 1,) where each node's samples begin
+ *     in order; i1, i2 intp and th float32 (nodes, k) the candidates; resid float32 (S, D).
+ *     Writes sums float32 (nodes, k + 1, D): column j < k the left sum of candidate j
+ *     (pixel[i1] - pixel[i2] > th), column k the node's whole sum; counts int64 (nodes, k + 1)
+ *     the matching sample counts.  threads >= 1.  MemoryError when scratch memory is short.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <pthread.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* a vector of 8 floats at any float's address (GCC / Clang vector extension) */
+typedef float vf __attribute__((vector_size(32), aligned(4), may_alias));
+#define VEC 8              /* floats per vector */
+#define TILE_V 3           /* vectors of coordinates per register tile */
+#define TILE_C 4           /* candidates per register tile */
+#define WIDTH (TILE_V * VEC) /* coordinates per unit */
+#define KC 128             /* samples per block: the block's residual slice stays in cache */
+#define ROWS 256           /* samples per unit of the indicator pass */
+#define MAX_THREADS 64
+
+/* An AVX2 + FMA copy of the sum kernel beside the baseline one, picked at load time (x86-64,
+ * GCC 11+); elsewhere the compiler's default vectorisation.  Same bits either way: a fused
+ * multiply-add by 1.0 or 0.0 rounds as the separate multiply and add do. */
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && __GNUC__ >= 11
+#define KERNEL_CLONES __attribute__((target_clones("arch=x86-64-v3", "default")))
+#else
+#define KERNEL_CLONES
+#endif
+
+typedef struct {
+    const uint8_t *feat;
+    const Py_ssize_t *order, *starts, *i1, *i2;
+    const float *th, *resid;
+    float *go; /* (S, cols) indicators, in the order of `order` */
+    float *sums;
+    int64_t *counts;
+    Py_ssize_t samples, nodes, pool, dim, cols, slices;
+    Py_ssize_t units, next, done; /* the current pass: its units, the next to take, finished */
+    int pass;                     /* 0: indicators, 1: sums */
+} Job;
+
+/* Indicator unit: samples [ROWS * unit, ...) of `order`, whichever nodes they belong to. */
+static void indicator_unit(const Job *job, Py_ssize_t unit) {
+    const Py_ssize_t first = unit * ROWS, k = job->cols - 1;
+    const Py_ssize_t last = first + ROWS < job->samples ? first + ROWS : job->samples;
+    Py_ssize_t n = 0, lo = 0, hi = job->nodes; /* the node of position `first` */
+    while (lo < hi) {
+        const Py_ssize_t mid = (lo + hi) / 2;
+        if (job->starts[mid + 1] <= first) lo = mid + 1; else hi = mid;
+    }
+    n = lo;
+    for (Py_ssize_t s = first; s < last; ++s) {
+        while (job->starts[n + 1] <= s)
+            ++n;
+        const Py_ssize_t *a = job->i1 + n * k, *b = job->i2 + n * k;
+        const float *t = job->th + n * k;
+        const uint8_t *f = job->feat + job->order[s] * job->pool;
+        float *g = job->go + s * job->cols;
+        for (Py_ssize_t j = 0; j < k; ++j)
+            g[j] = (float)((float)((int)f[a[j]] - (int)f[b[j]]) > t[j]);
+        g[k] = 1.0f;
+    }
+}
+
+/* acc (the tile: candidates c0 .. c0 + nc, NV vectors at r) += r * g over samples [s0, s1). */
+#define TILE_KERNEL(NV)                                                                        \
+    for (Py_ssize_t c0 = 0; c0 < cols; c0 += TILE_C) {                                         \
+        const Py_ssize_t nc = cols - c0 < TILE_C ? cols - c0 : TILE_C;                         \
+        vf acc[TILE_C][NV];                                                                    \
+        for (int c = 0; c < TILE_C; ++c)                                                       \
+            for (int v = 0; v < NV; ++v)                                                       \
+                acc[c][v] = c < nc ? *(const vf *)(part + (c0 + c) * WIDTH + v * VEC)          \
+                                   : (vf){0};                                                  \
+        for (Py_ssize_t s = s0; s < s1; ++s) {                                                 \
+            const float *r = job->resid + job->order[s] * dim + d0;                            \
+            const float *g = job->go + s * cols + c0;                                          \
+            vf x[NV];                                                                          \
+            for (int v = 0; v < NV; ++v)                                                       \
+                x[v] = *(const vf *)(r + v * VEC);                                             \
+            for (int c = 0; c < TILE_C; ++c) {                                                 \
+                const float gc = c < nc ? g[c] : 0.0f;                                         \
+                for (int v = 0; v < NV; ++v)                                                   \
+                    acc[c][v] += x[v] * gc;                                                    \
+            }                                                                                  \
+        }                                                                                      \
+        for (int c = 0; c < TILE_C; ++c)                                                       \
+            if (c < nc)                                                                        \
+                for (int v = 0; v < NV; ++v)                                                   \
+                    *(vf *)(part + (c0 + c) * WIDTH + v * VEC) = acc[c][v];                    \
+    }
+
+/* Sum unit: node n, coordinates [d0, d0 + w) of all the node's columns; part (cols, WIDTH)
+ * holds the running sums between sample blocks.  The slice at d0 = 0 also counts. */
+KERNEL_CLONES
+static void sum_unit(const Job *job, Py_ssize_t unit, float *part) {
+    const Py_ssize_t n = unit / job->slices, d0 = (unit % job->slices) * WIDTH;
+    const Py_ssize_t dim = job->dim, cols = job->cols;
+    const Py_ssize_t w = dim - d0 < WIDTH ? dim - d0 : WIDTH;
+    const Py_ssize_t first = job->starts[n], end = job->starts[n + 1];
+    memset(part, 0, (size_t)cols * WIDTH * sizeof(float));
+    for (Py_ssize_t s0 = first; s0 < end; s0 += KC) {
+        const Py_ssize_t s1 = end - s0 < KC ? end : s0 + KC;
+        if (w == WIDTH) {
+            TILE_KERNEL(TILE_V)
+        } else {
+            for (Py_ssize_t s = s0; s < s1; ++s) { /* the last, narrower slice */
+                const float *r = job->resid + job->order[s] * dim + d0;
+                const float *g = job->go + s * cols;
+                for (Py_ssize_t c = 0; c < cols; ++c)
+                    for (Py_ssize_t d = 0; d < w; ++d)
+                        part[c * WIDTH + d] += r[d] * g[c];
+            }
+        }
+    }
+    float *out = job->sums + n * cols * dim + d0;
+    for (Py_ssize_t c = 0; c < cols; ++c)
+        memcpy(out + c * dim, part + c * WIDTH, (size_t)w * sizeof(float));
+    if (d0 == 0) {
+        int64_t *cnt = job->counts + n * cols;
+        for (Py_ssize_t c = 0; c < cols; ++c)
+            cnt[c] = 0;
+        for (Py_ssize_t s = first; s < end; ++s)
+            for (Py_ssize_t c = 0; c < cols; ++c)
+                cnt[c] += job->go[s * cols + c] != 0.0f;
+    }
+}
+
+static void *worker(void *arg) {
+    Job *job = (Job *)arg;
+    float *part = NULL;
+    if (job->pass == 1 && (part = malloc((size_t)job->cols * WIDTH * sizeof(float))) == NULL)
+        return NULL; /* the other threads take the units */
+    for (;;) {
+        const Py_ssize_t unit = __atomic_fetch_add(&job->next, 1, __ATOMIC_RELAXED);
+        if (unit >= job->units)
+            break;
+        if (job->pass == 0)
+            indicator_unit(job, unit);
+        else
+            sum_unit(job, unit, part);
+        __atomic_fetch_add(&job->done, 1, __ATOMIC_RELAXED);
+    }
+    free(part);
+    return NULL;
+}
+
+/* Run one pass of `units` units on up to `threads` threads (this one included); 0 when every
+ * unit was done. */
+static int run_pass(Job *job, int pass, Py_ssize_t units, int threads) {
+    pthread_t helpers[MAX_THREADS];
+    job->pass = pass;
+    job->units = units;
+    job->next = job->done = 0;
+    Py_ssize_t extra = threads < MAX_THREADS ? threads - 1 : MAX_THREADS - 1;
+    if (extra > units - 1)
+        extra = units > 0 ? units - 1 : 0;
+    Py_ssize_t started = 0;
+    for (; started < extra; ++started)
+        if (pthread_create(&helpers[started], NULL, worker, job) != 0)
+            break; /* fewer threads: the others take the units */
+    worker(job);
+    for (Py_ssize_t t = 0; t < started; ++t)
+        pthread_join(helpers[t], NULL);
+    return job->done < units;
+}
+
+static PyObject *split_sums(PyObject *self, PyObject *args) {
+    Py_buffer feat, order, starts, i1, i2, th, resid, sums, counts;
+    int threads;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*y*w*w*i", &feat, &order, &starts, &i1, &i2, &th,
+                          &resid, &sums, &counts, &threads))
+        return NULL;
+    Job job = {
+        .feat = (const uint8_t *)feat.buf, .order = (const Py_ssize_t *)order.buf,
+        .starts = (const Py_ssize_t *)starts.buf, .i1 = (const Py_ssize_t *)i1.buf,
+        .i2 = (const Py_ssize_t *)i2.buf, .th = (const float *)th.buf,
+        .resid = (const float *)resid.buf, .sums = (float *)sums.buf,
+        .counts = (int64_t *)counts.buf,
+    };
+    job.samples = order.len / (Py_ssize_t)sizeof(Py_ssize_t);
+    job.nodes = starts.len / (Py_ssize_t)sizeof(Py_ssize_t) - 1;
+    job.cols = job.nodes > 0 ? counts.len / (Py_ssize_t)sizeof(int64_t) / job.nodes : 1;
+    job.pool = job.samples ? feat.len / job.samples : 0;
+    job.dim = job.nodes > 0 ? sums.len / (Py_ssize_t)sizeof(float) / (job.nodes * job.cols) : 0;
+    job.slices = job.dim > 0 ? (job.dim + WIDTH - 1) / WIDTH : 1;
+    job.go = malloc((size_t)(job.samples > 0 ? job.samples : 1) * (size_t)job.cols
+                    * sizeof(float));
+    int failed = job.go == NULL;
+    if (!failed) {
+        Py_BEGIN_ALLOW_THREADS
+        memset(job.sums, 0, (size_t)sums.len);
+        failed = run_pass(&job, 0, (job.samples + ROWS - 1) / ROWS, threads)
+                 || run_pass(&job, 1, job.nodes * job.slices, threads);
+        Py_END_ALLOW_THREADS
+    }
+    free(job.go);
+    PyBuffer_Release(&feat); PyBuffer_Release(&order); PyBuffer_Release(&starts);
+    PyBuffer_Release(&i1); PyBuffer_Release(&i2); PyBuffer_Release(&th);
+    PyBuffer_Release(&resid); PyBuffer_Release(&sums); PyBuffer_Release(&counts);
+    if (failed)
+        return PyErr_NoMemory();
+    Py_RETURN_NONE;
+}
+
+static PyMethodDef methods[] = {
+    {"split_sums", split_sums, METH_VARARGS,
+     "Left residual sums and counts of every node's candidate splits (sample order)."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_train", NULL, -1, methods};
+
+PyMODINIT_FUNC PyInit__train(void) { return PyModule_Create(&module); }

@@ -238,7 +238,9 @@ def test_split_sums_compiled_equal_the_numpy_twin_bit_for_bit():
     counts from the C kernel (any thread count) and from the numpy twin."""
     compiled = _compiled_split_search()
     rng = np.random.default_rng(5)
-    for samples, nodes, k, dim in ((700, 4, 7, 50), (300, 8, 20, 136), (5, 2, 1, 10)):
+    # the first case is big enough for the helper threads, the others run on one thread
+    for samples, nodes, k, dim in ((3000, 3, 20, 136), (700, 4, 7, 50), (300, 8, 20, 136),
+                                   (5, 2, 1, 10)):
         feat = rng.integers(0, 256, (samples, 40), dtype=np.uint8)
         node_of = rng.integers(0, nodes - 1, samples)  # the last node stays empty
         order = np.argsort(node_of, kind="stable").astype(np.intp)

@@ -44,6 +44,10 @@ typedef float vf __attribute__((vector_size(32), aligned(4), may_alias));
 #define KC 128             /* samples per block: the block's residual slice stays in cache */
 #define ROWS 256           /* samples per unit of the indicator pass */
 #define MAX_THREADS 64
+/* Below this much work a pass runs on the calling thread alone: waking a helper, and waiting
+ * for it when its core is taken, costs more than it saves. */
+#define MIN_PARALLEL_INDICATORS (1 << 16) /* samples x candidates */
+#define MIN_PARALLEL_SUMS (1 << 22)       /* samples x candidates x coordinates */
 
 /* An AVX2 + FMA copy of the sum kernel beside the baseline one, picked at load time (x86-64,
  * GCC 11+); elsewhere the compiler's default vectorisation.  Same bits either way: a fused
@@ -152,11 +156,11 @@ static void sum_unit(const Job *job, Py_ssize_t unit, float *part) {
     }
 }
 
-static void *worker(void *arg) {
-    Job *job = (Job *)arg;
+/* Take units of the job's pass until none is left. */
+static void take_units(Job *job) {
     float *part = NULL;
     if (job->pass == 1 && (part = malloc((size_t)job->cols * WIDTH * sizeof(float))) == NULL)
-        return NULL; /* the other threads take the units */
+        return; /* the other threads take the units */
     for (;;) {
         const Py_ssize_t unit = __atomic_fetch_add(&job->next, 1, __ATOMIC_RELAXED);
         if (unit >= job->units)
@@ -165,30 +169,90 @@ static void *worker(void *arg) {
             indicator_unit(job, unit);
         else
             sum_unit(job, unit, part);
-        __atomic_fetch_add(&job->done, 1, __ATOMIC_RELAXED);
+        __atomic_fetch_add(&job->done, 1, __ATOMIC_RELEASE);
     }
     free(part);
+}
+
+/* The helper threads: started once, they sleep on a condition variable between passes (never
+ * spin).  The caller posts a pass, takes units itself, and waits only for the units that
+ * helpers are working on: a helper that wakes late (its core taken) finds the pass gone and
+ * sleeps again, so it never holds the caller up. */
+static struct {
+    pthread_mutex_t lock;          /* guards everything below */
+    pthread_cond_t wake, idle;
+    pthread_mutex_t in_use;        /* one caller at a time; others work alone */
+    Job *job;                      /* the posted pass, or NULL */
+    unsigned long generation;      /* bumped at every posted pass */
+    int helpers, active, limit;    /* threads started; helpers inside the pass; its limit */
+} pool = {PTHREAD_MUTEX_INITIALIZER, PTHREAD_COND_INITIALIZER, PTHREAD_COND_INITIALIZER,
+          PTHREAD_MUTEX_INITIALIZER, NULL, 0, 0, 0, 0};
+
+/* A forked child has none of the helpers: start from an empty pool. */
+static void pool_after_fork(void) {
+    pthread_mutex_init(&pool.lock, NULL);
+    pthread_cond_init(&pool.wake, NULL);
+    pthread_cond_init(&pool.idle, NULL);
+    pthread_mutex_init(&pool.in_use, NULL);
+    pool.job = NULL;
+    pool.helpers = pool.active = pool.limit = 0;
+}
+
+static void *helper(void *arg) {
+    (void)arg;
+    unsigned long seen = 0;
+    pthread_mutex_lock(&pool.lock);
+    for (;;) {
+        while (pool.generation == seen)
+            pthread_cond_wait(&pool.wake, &pool.lock);
+        seen = pool.generation;
+        Job *job = pool.job;
+        if (job == NULL || pool.active >= pool.limit)
+            continue; /* the pass ended before this thread woke, or has its threads */
+        ++pool.active;
+        pthread_mutex_unlock(&pool.lock);
+        take_units(job);
+        pthread_mutex_lock(&pool.lock);
+        if (--pool.active == 0)
+            pthread_cond_signal(&pool.idle);
+    }
     return NULL;
 }
 
-/* Run one pass of `units` units on up to `threads` threads (this one included); 0 when every
- * unit was done. */
+/* Run one pass of `units` units on up to `threads` threads (the caller's included, alone for
+ * little work); nonzero when a unit was left undone (scratch memory ran out). */
 static int run_pass(Job *job, int pass, Py_ssize_t units, int threads) {
-    pthread_t helpers[MAX_THREADS];
     job->pass = pass;
     job->units = units;
     job->next = job->done = 0;
-    Py_ssize_t extra = threads < MAX_THREADS ? threads - 1 : MAX_THREADS - 1;
-    if (extra > units - 1)
-        extra = units > 0 ? units - 1 : 0;
-    Py_ssize_t started = 0;
-    for (; started < extra; ++started)
-        if (pthread_create(&helpers[started], NULL, worker, job) != 0)
-            break; /* fewer threads: the others take the units */
-    worker(job);
-    for (Py_ssize_t t = 0; t < started; ++t)
-        pthread_join(helpers[t], NULL);
-    return job->done < units;
+    const int want = threads < MAX_THREADS ? threads - 1 : MAX_THREADS - 1;
+    const double work = (double)job->samples * (double)job->cols * (pass ? (double)job->dim : 1.0);
+    const double least = pass ? MIN_PARALLEL_SUMS : MIN_PARALLEL_INDICATORS;
+    if (want < 1 || units < 2 || work < least || pthread_mutex_trylock(&pool.in_use) != 0) {
+        take_units(job); /* one thread, or another caller holds the helpers */
+        return __atomic_load_n(&job->done, __ATOMIC_ACQUIRE) < units;
+    }
+    pthread_mutex_lock(&pool.lock);
+    while (pool.helpers < want) {
+        pthread_t t;
+        if (pthread_create(&t, NULL, helper, NULL) != 0)
+            break; /* fewer helpers: the others take the units */
+        pthread_detach(t);
+        ++pool.helpers;
+    }
+    pool.job = job;
+    pool.limit = want;
+    ++pool.generation;
+    pthread_cond_broadcast(&pool.wake);
+    pthread_mutex_unlock(&pool.lock);
+    take_units(job);
+    pthread_mutex_lock(&pool.lock);
+    pool.job = NULL; /* late helpers skip this pass */
+    while (pool.active > 0)
+        pthread_cond_wait(&pool.idle, &pool.lock);
+    pthread_mutex_unlock(&pool.lock);
+    pthread_mutex_unlock(&pool.in_use);
+    return __atomic_load_n(&job->done, __ATOMIC_ACQUIRE) < units;
 }
 
 static PyObject *split_sums(PyObject *self, PyObject *args) {
@@ -237,4 +301,7 @@ static PyMethodDef methods[] = {
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_train", NULL, -1, methods};
 
-PyMODINIT_FUNC PyInit__train(void) { return PyModule_Create(&module); }
+PyMODINIT_FUNC PyInit__train(void) {
+    pthread_atfork(NULL, NULL, pool_after_fork);
+    return PyModule_Create(&module);
+}

@@ -3,7 +3,8 @@
 :func:`distill` walks a folder of images, finds the faces with a detector, predicts each face's
 landmarks with the teacher (an :class:`~hwcodesign.ert.ERTModel` or a dlib ``.dat`` file) and
 writes an imglab XML dataset that dlib and :func:`hwcodesign.data.load_imglab` both read.
-Optionally each image also yields augmented variants (flip, rotation, scale, brightness); their
+Optionally each image also yields augmented variants (:mod:`.augment`: flip, rotation, scale,
+brightness, optionally blur, noise and a night look); their
 labels are the teacher's landmarks on the original *transformed* with the image, not a new
 prediction, so they carry no extra teacher error beyond the original's.
 
@@ -31,10 +32,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import Choice, Config, Integer, Pair, Real
 from ..data import FaceSample, load_gray, save_imglab
 from ..data.detect import DETECTORS, detect_faces
 from ..errors import ConfigError, DatasetError, NoFaceError
+from .augment import MIRROR_5, MIRROR_68, Augmentation, augment, mirror_permutation
 from .model import ERTModel
 from .predictor import ShapePredictor
 
@@ -51,161 +52,6 @@ __all__ = [
 
 #: File name extensions (compared case-insensitively) that :func:`distill` treats as images.
 IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png", ".bmp")
-
-
-def _mirror_68() -> tuple[int, ...]:
-    jaw = list(range(16, -1, -1))                      # 0..16 reversed
-    brows = list(range(26, 21, -1)) + list(range(21, 16, -1))  # 17..21 <-> 26..22
-    bridge = [27, 28, 29, 30]
-    nostrils = list(range(35, 30, -1))                 # 31..35 reversed
-    eyes = [45, 44, 43, 42, 47, 46, 39, 38, 37, 36, 41, 40]
-    outer_mouth = list(range(54, 47, -1)) + list(range(59, 54, -1))  # 48..54, 55..59 reversed
-    inner_mouth = list(range(64, 59, -1)) + [67, 66, 65]              # 60..64 reversed, 65<->67
-    return tuple(jaw + brows + bridge + nostrils + eyes + outer_mouth + inner_mouth)
-
-
-#: Left/right mirror permutation of the 68-point iBUG 300-W scheme: point ``i`` of a
-#: horizontally flipped face is point ``MIRROR_68[i]`` of the original (mirrored).
-MIRROR_68: tuple[int, ...] = _mirror_68()
-
-#: The same for dlib's 5-point model (``shape_predictor_5_face_landmarks.dat``): points 0, 1
-#: are one eye's outer and inner corner, 2, 3 the other eye's, 4 the bottom of the nose.
-#: Found by flipping dlib's example faces and matching the 5-point model's predictions.
-MIRROR_5: tuple[int, ...] = (2, 3, 0, 1, 4)
-
-_MIRRORS = {68: MIRROR_68, 5: MIRROR_5}
-
-
-def mirror_permutation(n_landmarks: int) -> np.ndarray:
-    """The mirror permutation for ``n_landmarks`` points (68 or 5) as an int array.
-
-    Raises ConfigError for other landmark counts (no left/right correspondence is known).
-    """
-    perm = _MIRRORS.get(int(n_landmarks))
-    if perm is None:
-        raise ConfigError(
-            f"no left/right mirror permutation is known for {n_landmarks} landmarks (only for "
-            f"{', '.join(str(k) for k in sorted(_MIRRORS))}); set the flip probability to 0")
-    return np.array(perm, dtype=np.intp)
-
-
-# ----------------------------------------------------------------------------- augmentation
-
-BORDERS = ("replicate", "constant")
-
-
-@dataclass(frozen=True)
-class Augmentation(Config):
-    """Random variations applied by :func:`augment`, all drawn independently per variant.
-
-    * ``flip_prob``: probability of a horizontal flip (0..1).
-    * ``max_rotation``: rotation angle drawn uniformly in ``[-max_rotation, max_rotation]``
-      degrees (0..180), about the image centre.
-    * ``scale_range``: ``(low, high)`` scale factor drawn uniformly, ``0 < low <= high <= 10``,
-      about the image centre.
-    * ``brightness_range``: ``(low, high)`` integer grey-level offset drawn uniformly (both ends
-      included), -255..255; the result is clipped to 0..255.
-    * ``border``: how pixels that the rotation/scale brings in from outside the image are filled:
-      ``"replicate"`` (the nearest edge pixel; the default, it adds no artificial edges) or
-      ``"constant"`` (black, 0).
-    * ``seed``: non-negative integer seed; :func:`distill` derives every image's random
-      stream from it and the image's file name, so the same seed gives the same dataset.
-
-    Invalid values raise ConfigError naming the field.
-    """
-
-    flip_prob: float = 0.5
-    max_rotation: float = 10.0
-    scale_range: tuple[float, float] = (0.9, 1.1)
-    brightness_range: tuple[int, int] = (-20, 20)
-    border: str = "replicate"
-    seed: int = 0
-
-    WHAT = "augmentation"
-    CONSTRAINTS = {
-        "flip_prob": Real(0, 1, as_float=True),
-        "max_rotation": Real(0, 180, as_float=True, description="a number of degrees in [0, 180]"),
-        "scale_range": Pair(Real(0, 10, closed="right", as_float=True), ordered=True),
-        "brightness_range": Pair(Integer(-255, 255), ordered=True),
-        "border": Choice(BORDERS),
-        "seed": Integer(0, None),
-    }
-
-
-def _round(v):
-    return np.floor(np.asarray(v, dtype=np.float64) + 0.5)
-
-
-def augment(gray: np.ndarray, boxes, landmarks, aug: Augmentation,
-            rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One random variant of an image and its labelled faces.
-
-    ``gray`` is a uint8 (H, W) image, ``boxes`` (B, 4) inclusive integer boxes, ``landmarks``
-    (B, N, 2) image coordinates (NaN rows allowed).  Returns ``(gray2, boxes2, landmarks2)`` of
-    the same shapes (int64 boxes, float64 landmarks); the image keeps its size.
-
-    Steps, each drawn from ``rng`` in this fixed order (all four values are always drawn):
-
-    1. with probability ``aug.flip_prob`` a horizontal flip: ``x' = W - 1 - x``; boxes are
-       mirrored exactly (``left' = W - 1 - right``), landmarks mirrored and renumbered with
-       :func:`mirror_permutation` (so N must be 68 or 5 whenever ``flip_prob > 0``);
-    2. a brightness offset added to every pixel, clipped to 0..255;
-    3. one affine, rotation by the drawn angle (degrees, positive counter-clockwise as the
-       image is displayed: OpenCV's ``getRotationMatrix2D`` convention) and scaling by the
-       drawn factor about the image centre ``((W - 1) / 2, (H - 1) / 2)``, applied to the
-       image with ``cv2.warpAffine`` (bilinear, border as ``aug.border``) and to the
-       landmarks exactly.  A box keeps its centre on the affine and has its width and height
-       multiplied by the scale factor and rounded (a detector's box around a slightly rotated
-       face is about the same size); it stays an inclusive integer box.  With no rotation and
-       scale 1 the boxes are unchanged.
-
-    Faces may end up partly outside the image; :func:`distill` drops those.
-    """
-    import cv2
-
-    img = np.asarray(gray)
-    if img.dtype != np.uint8 or img.ndim != 2:
-        raise ConfigError(f"augment needs a uint8 grayscale (H, W) image, got {img.dtype} "
-                          f"{img.shape}")
-    h, w = img.shape
-    b = np.asarray(boxes, dtype=np.int64).reshape(-1, 4).copy()
-    lm = np.array(landmarks, dtype=np.float64, copy=True)
-    if lm.ndim != 3 or lm.shape[2] != 2 or lm.shape[0] != len(b):
-        raise ConfigError(f"landmarks must be (faces, points, 2) with one face per box, got "
-                          f"shape {lm.shape} for {len(b)} boxes")
-    perm = mirror_permutation(lm.shape[1]) if aug.flip_prob > 0 else None
-
-    flip = bool(rng.random() < aug.flip_prob)
-    angle = float(rng.uniform(-aug.max_rotation, aug.max_rotation))
-    scale = float(rng.uniform(*aug.scale_range))
-    offset = int(rng.integers(aug.brightness_range[0], aug.brightness_range[1], endpoint=True))
-
-    out = img
-    if flip:
-        out = np.ascontiguousarray(out[:, ::-1])
-        b = np.stack([w - 1 - b[:, 2], b[:, 1], w - 1 - b[:, 0], b[:, 3]], axis=1)
-        lm = lm[:, perm]
-        lm[..., 0] = w - 1 - lm[..., 0]
-    if offset:
-        out = np.clip(out.astype(np.int16) + offset, 0, 255).astype(np.uint8)
-
-    if angle != 0.0 or scale != 1.0:
-        centre = ((w - 1) / 2.0, (h - 1) / 2.0)
-        m = cv2.getRotationMatrix2D(centre, angle, scale)  # 2x3, float64
-        border = cv2.BORDER_REPLICATE if aug.border == "replicate" else cv2.BORDER_CONSTANT
-        out = cv2.warpAffine(out, m, (w, h), flags=cv2.INTER_LINEAR, borderMode=border,
-                             borderValue=0)
-        lm = lm @ m[:, :2].T + m[:, 2]
-        if len(b):
-            cx = (b[:, 0] + b[:, 2]) / 2.0
-            cy = (b[:, 1] + b[:, 3]) / 2.0
-            c2 = np.stack([cx, cy], axis=1) @ m[:, :2].T + m[:, 2]
-            bw = np.maximum(1, _round((b[:, 2] - b[:, 0] + 1) * scale))
-            bh = np.maximum(1, _round((b[:, 3] - b[:, 1] + 1) * scale))
-            left = _round(c2[:, 0] - (bw - 1) / 2.0)
-            top = _round(c2[:, 1] - (bh - 1) / 2.0)
-            b = np.stack([left, top, left + bw - 1, top + bh - 1], axis=1).astype(np.int64)
-    return np.ascontiguousarray(out, dtype=np.uint8), b.astype(np.int64), lm
 
 
 # ------------------------------------------------------------------------------ distillation
@@ -326,7 +172,7 @@ def _all_inside(points: np.ndarray, w: int, h: int) -> bool:
 
 def distill(teacher: ERTModel | ShapePredictor | str | os.PathLike, images_dir: str | os.PathLike,
             out_xml: str | os.PathLike, *, detector: str = "auto", augment: int = 0,
-            aug: Augmentation = Augmentation(), allow_empty: bool = False,
+            aug: Augmentation | None = None, allow_empty: bool = False,
             progress: bool = True) -> DistillReport:
     """Label the faces in a folder of images with ``teacher`` and write an imglab XML dataset.
 
@@ -358,6 +204,7 @@ def distill(teacher: ERTModel | ShapePredictor | str | os.PathLike, images_dir: 
     writes an empty dataset), ConfigError for bad options, DatasetError for an unreadable image.
     ``progress`` prints one line per image to stderr.
     """
+    aug = Augmentation() if aug is None else aug
     augment = _check_options(detector, augment, aug)
     paths = _plan_paths(images_dir, out_xml, augment)
     predictor, teacher_name = _as_predictor(teacher)
@@ -512,6 +359,10 @@ def _comment(teacher_name: str, n_points: int, detector: str, augment: int,
                     f"rotation +-{aug.max_rotation:g} deg, scale {aug.scale_range[0]:g}.."
                     f"{aug.scale_range[1]:g}, brightness {aug.brightness_range[0]:+d}.."
                     f"{aug.brightness_range[1]:+d}, border {aug.border}, seed {aug.seed}")
+        if aug.photometric:
+            comment += (f", blur {aug.blur_prob:g} (sigma {aug.blur_sigma[0]:g}.."
+                        f"{aug.blur_sigma[1]:g}), noise {aug.noise_prob:g} (std "
+                        f"{aug.noise_std[0]:g}..{aug.noise_std[1]:g}), night {aug.night_prob:g}")
     return comment + "; written by hwcodesign distill"
 
 

@@ -1,43 +1,84 @@
-"""``hwcodesign data COMMAND``: dataset tools (``distill``: label unlabelled face images with a
-teacher model, as an imglab XML dataset)."""
+"""``hwcodesign data COMMAND``: dataset tools (``distill``: label unlabelled face images or
+video frames with a teacher model, as an imglab XML dataset)."""
 
 from __future__ import annotations
 
+import argparse
+
 from .base import Command, non_negative_int
+
+
+def _positive_int(text: str) -> int:
+    value = non_negative_int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
 
 
 def _add_distill(sub) -> None:
     from ..data.detect import DETECTORS
 
-    p = sub.add_parser("distill", help="label unlabelled face images with a teacher model "
-                                       "(imglab XML)")
+    p = sub.add_parser("distill", help="label unlabelled face images or videos with a teacher "
+                                       "model (imglab XML)")
     p.add_argument("--teacher", required=True,
                    help="teacher model: a dlib .dat file, or dlib-68 / dlib-5")
-    p.add_argument("--images", required=True, metavar="DIR",
-                   help="folder of unlabelled images (.jpg/.jpeg/.png/.bmp, not recursive)")
+    source = p.add_mutually_exclusive_group(required=True)
+    source.add_argument("--images", metavar="DIR",
+                        help="folder of unlabelled images (.jpg/.jpeg/.png/.bmp, not recursive)")
+    source.add_argument("--video", metavar="FILE|DIR", action="append",
+                        help="a video, or a folder of videos (repeat for several): faces are "
+                             "cropped from the frames, labelled and near-duplicates skipped")
     p.add_argument("--out", required=True, metavar="XML",
-                   help="imglab XML dataset to write; augmented images go into "
-                        "<XML stem>_images/ beside it")
+                   help="imglab XML dataset to write; augmented images (and video crops) go "
+                        "into <XML stem>_images/ beside it")
     p.add_argument("--detector", choices=DETECTORS, default="auto",
                    help="face detector (auto: hog if dlib is installed, else haar)")
     p.add_argument("--augment", type=non_negative_int, default=0, metavar="N",
-                   help="augmented variants per image (flip, rotation, scale, brightness; "
-                        "default 0)")
-    p.add_argument("--seed", type=non_negative_int, default=0,
-                   help="random seed of the augmentation (default 0)")
+                   help="augmented variants per image or face (flip, rotation, scale, "
+                        "brightness, and what --aug-config adds; default 0)")
+    p.add_argument("--aug-config", metavar="YAML",
+                   help="augmentation options (hwcodesign.ert.augment.Augmentation fields: "
+                        "flip_prob, max_rotation, ..., blur_prob, noise_prob, night_prob)")
+    p.add_argument("--seed", type=non_negative_int, default=None,
+                   help="random seed of the augmentation (default 0, or the config's)")
+    p.add_argument("--every", type=_positive_int, default=1, metavar="K",
+                   help="video: use every K-th frame (default 1)")
+    p.add_argument("--track", action="store_true",
+                   help="video: track faces between detections (detect every 5th frame used; "
+                        "a tracked stretch is kept when the next detection confirms it)")
     p.add_argument("--allow-empty", action="store_true",
                    help="write an empty dataset instead of failing when no face is found")
     p.set_defaults(func=run_distill)
 
 
+def _augmentation(args):
+    from ..ert.augment import Augmentation
+
+    aug = Augmentation.load(args.aug_config) if args.aug_config else Augmentation()
+    if args.seed is not None:
+        aug = Augmentation.from_mapping({**aug.to_dict(), "seed": args.seed})
+    return aug
+
+
 def run_distill(args) -> int:
-    """``hwcodesign data distill``: run :func:`hwcodesign.ert.distill.distill`, print its
-    report."""
-    from ..ert.distill import Augmentation, distill
+    """``hwcodesign data distill``: run :func:`hwcodesign.ert.distill.distill` (images) or
+    :func:`hwcodesign.ert.distill_video.distill_video` (videos), print its report."""
+    aug = _augmentation(args)
+    if args.video:
+        from ..ert.distill_video import VideoOptions, distill_video
+
+        report = distill_video(args.teacher, args.video, args.out,
+                               options=VideoOptions(every=args.every, track=args.track),
+                               detector=args.detector, augment=args.augment, aug=aug,
+                               allow_empty=args.allow_empty, progress=True)
+        print(report)
+        for name, counts in report.per_video.items():
+            print(f"  {name}: " + ", ".join(f"{k} {v}" for k, v in counts.items()))
+        return 0
+    from ..ert.distill import distill
 
     report = distill(args.teacher, args.images, args.out, detector=args.detector,
-                     augment=args.augment, aug=Augmentation(seed=args.seed),
-                     allow_empty=args.allow_empty, progress=True)
+                     augment=args.augment, aug=aug, allow_empty=args.allow_empty, progress=True)
     print(report)
     if report.n_without_faces:
         print(f"no face in: {', '.join(report.n_without_faces)}")

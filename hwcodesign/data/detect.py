@@ -44,9 +44,12 @@ def _dlib_available() -> bool:
     return importlib.util.find_spec("dlib") is not None
 
 
-def detect_faces(gray: np.ndarray, method: str = "auto", *, source: str = "image") -> np.ndarray:
+def detect_faces(gray: np.ndarray, method: str = "auto", *, source: str = "image",
+                 upsample: int = 1) -> np.ndarray:
     """Boxes (n, 4) int64 of the faces in a uint8 grayscale image, largest first.
 
+    ``upsample``: how often the HOG detector doubles the image first (1, dlib's examples'
+    choice, finds faces down to about 40 pixels; 0 down to about 80 and is 4x faster).
     Raises :class:`NoFaceError` (naming ``source``) when none is found.
     """
     if method not in DETECTORS:
@@ -57,7 +60,7 @@ def detect_faces(gray: np.ndarray, method: str = "auto", *, source: str = "image
         found = _haar().detectMultiScale(gray, scaleFactor=1.1, minNeighbors=5, minSize=(20, 20))
         boxes = np.array([(x, y, x + w - 1, y + h - 1) for x, y, w, h in found], dtype=np.int64)
     else:
-        found = _hog()(gray, 1)  # upsample once, as dlib's examples do, to find small faces
+        found = _hog()(gray, int(upsample))
         boxes = np.array([(r.left(), r.top(), r.right(), r.bottom()) for r in found],
                          dtype=np.int64)
     if len(boxes) == 0:

@@ -116,6 +116,18 @@ class Augmentation(Config):
         "night_prob": Real(0, 1, as_float=True),
     }
 
+    def describe(self) -> str:
+        """The options in words, as the datasets' comments record them."""
+        text = (f"flip {self.flip_prob:g}, rotation +-{self.max_rotation:g} deg, scale "
+                f"{self.scale_range[0]:g}..{self.scale_range[1]:g}, brightness "
+                f"{self.brightness_range[0]:+d}..{self.brightness_range[1]:+d}, border "
+                f"{self.border}, seed {self.seed}")
+        if self.photometric:
+            text += (f", blur {self.blur_prob:g} (sigma {self.blur_sigma[0]:g}.."
+                     f"{self.blur_sigma[1]:g}), noise {self.noise_prob:g} (std "
+                     f"{self.noise_std[0]:g}..{self.noise_std[1]:g}), night {self.night_prob:g}")
+        return text
+
     @property
     def photometric(self) -> bool:
         """Whether blur, noise or the night look can happen (they draw more random numbers)."""

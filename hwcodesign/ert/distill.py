@@ -355,14 +355,7 @@ def _comment(teacher_name: str, n_points: int, detector: str, augment: int,
     comment = (f"landmarks by teacher {teacher_name} ({n_points} points), faces by the "
                f"{detector} detector")
     if augment:
-        comment += (f"; {augment} augmented variant(s) per image: flip {aug.flip_prob:g}, "
-                    f"rotation +-{aug.max_rotation:g} deg, scale {aug.scale_range[0]:g}.."
-                    f"{aug.scale_range[1]:g}, brightness {aug.brightness_range[0]:+d}.."
-                    f"{aug.brightness_range[1]:+d}, border {aug.border}, seed {aug.seed}")
-        if aug.photometric:
-            comment += (f", blur {aug.blur_prob:g} (sigma {aug.blur_sigma[0]:g}.."
-                        f"{aug.blur_sigma[1]:g}), noise {aug.noise_prob:g} (std "
-                        f"{aug.noise_std[0]:g}..{aug.noise_std[1]:g}), night {aug.night_prob:g}")
+        comment += f"; {augment} augmented variant(s) per image: {aug.describe()}"
     return comment + "; written by hwcodesign distill"
 
 

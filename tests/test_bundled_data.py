@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from hwcodesign.errors import DatasetError
-from hwcodesign.explore import datasets
+from hwcodesign.explore import datasets, default_data
 from hwcodesign.resources import bundled
 
 REPO = Path(__file__).resolve().parent.parent
@@ -19,7 +19,8 @@ def _bare(monkeypatch, tmp_path) -> None:
     """As in a clone with nothing beside it: no variables, no ../shared."""
     for var in ("HWCODESIGN_DATA", "HWCODESIGN_SHARED_DATA"):
         monkeypatch.delenv(var, raising=False)
-    monkeypatch.setattr(datasets, "__file__", str(tmp_path / "clone" / "hwcodesign" / "x.py"))
+    for module in (datasets, default_data):
+        monkeypatch.setattr(module, "__file__", str(tmp_path / "clone" / "hwcodesign" / "x.py"))
 
 
 def test_the_bundled_faces_are_installed_with_their_licence():
@@ -42,8 +43,10 @@ def test_the_bundled_faces_are_the_shared_ones(shared_data):
 def test_a_bare_clone_explores_on_the_bundled_faces(monkeypatch, tmp_path):
     _bare(monkeypatch, tmp_path)
     assert datasets.default_faces_dir() == datasets.bundled_faces_dir()
+    assert default_data.videos_dir() is None and default_data.default_sets() is None
     faces = datasets.load_face_sets({"train": "default", "validation": "default"})
     assert (len(faces.train), faces.n_validation) == (18, 25)
+    assert "bundled stills" in faces.description["train"]
 
 
 def test_the_variables_are_overrides_that_must_hold_the_faces(monkeypatch, tmp_path,

@@ -1,8 +1,9 @@
 """Video frames as grey images: OpenCV decodes, dlib's grey rule converts.
 
 A video argument is a file or a folder; a folder means the video files directly in it (by
-extension, any case, sorted by name).  Frames are numbered from 0 in decoding order and carry
-their time in seconds (the container's timestamp, or ``index / fps`` when it has none).
+extension, any case, sorted by name).  A still image named as a file is a video of one frame.
+Frames are numbered from 0 in decoding order and carry their time in seconds (the container's
+timestamp, or ``index / fps`` when it has none).
 """
 
 from __future__ import annotations
@@ -14,11 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
-from hwcodesign.data.images import to_gray
+from hwcodesign.data.images import load_gray, to_gray
 from hwcodesign.errors import ConfigError, DatasetError
 
 #: File name extensions (compared case-insensitively) read as videos.
 VIDEO_EXTENSIONS = (".mp4", ".mov", ".avi", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg")
+#: Extensions of still images, read as one frame each.
+STILL_EXTENSIONS = (".jpg", ".jpeg", ".png", ".bmp")
 
 
 @dataclass(frozen=True)
@@ -72,6 +75,10 @@ def read_frames(path: str | os.PathLike, *, every: int = 1, start: int = 0,
             raise ConfigError(f"{name} must be an integer >= {low}, got {value!r}")
     if stop is not None and (isinstance(stop, bool) or not isinstance(stop, int) or stop < 0):
         raise ConfigError(f"stop must be a non-negative integer or None, got {stop!r}")
+    if Path(path).suffix.lower() in STILL_EXTENSIONS:
+        if start == 0 and stop != 0:
+            yield Frame(0, 0.0, load_gray(path))
+        return
     import cv2
 
     cap = _open(path)

@@ -95,6 +95,26 @@ class ERTModel:
             if cas.split_idx.min() < 0 or cas.split_idx.max() >= p:
                 raise ModelFormatError(f"{where}: split pixel index outside the pool 0..{p - 1}")
 
+    def cut(self, cascades: int | None = None, trees: int | None = None) -> ERTModel:
+        """A smaller model taken from this one: its first ``cascades`` cascades, each with its
+        first ``trees`` trees (None keeps all).  A cascade's trees are boosted in order, so the
+        first ones carry the largest corrections; the feature pools, splits and leaves are
+        copied unchanged, so the cut is a valid dlib model.  ConfigError when a count is not
+        in 1..the model's own."""
+        from ..config import Integer, check_value
+
+        n_c = self.n_cascades if cascades is None else check_value(
+            "model cut", "cascades", cascades, Integer(1, self.n_cascades))
+        fewest = min(c.n_trees for c in self.cascades)
+        n_t = None if trees is None else check_value("model cut", "trees", trees,
+                                                     Integer(1, fewest))
+        out = []
+        for c in self.cascades[:n_c]:
+            t = c.n_trees if n_t is None else n_t
+            out.append(Cascade(c.anchor_idx.copy(), c.deltas.copy(), c.split_idx[:t].copy(),
+                               c.split_thresh[:t].copy(), c.leaves[:t].copy()))
+        return ERTModel(self.mean_shape.copy(), out)
+
     def summary(self) -> dict:
         """Sizes a hardware engineer needs: counts and bytes by part (see :meth:`memory_bytes`)."""
         trees = [c.n_trees for c in self.cascades]

@@ -6,7 +6,8 @@ variable), then ``../shared/data`` beside the repository, then the copy the proj
 (``models/dlib_faces``, installed as ``hwcodesign.models``), so that a bare clone runs.  A
 variable that is set must name the faces: it is an override, never skipped silently.  The split
 is fixed: dlib's ``training_with_face_landmarks.xml`` trains, ``testing_with_face_landmarks.xml``
-validates.
+validates.  When the shared videos and dlib's 68-point model are there, ``default`` is instead
+the distilled set of :mod:`.default_data` (thousands of faces, validation held out by source).
 """
 
 from __future__ import annotations
@@ -53,47 +54,81 @@ def bundled_faces_dir() -> Path:
     return bundled("models") / "dlib_faces"
 
 
-def resolve_xml(value: str, role: str) -> Path:
-    """A space's ``data.train`` / ``data.validation`` as an XML path."""
+def resolve_xmls(value: str, role: str, *, progress: bool = True) -> tuple[list[Path], str]:
+    """A space's ``data.train`` / ``data.validation`` as XML paths and a description.
+
+    ``default``: the distilled default data (:mod:`.default_data`; built and cached on first
+    use) when the shared videos and dlib's 68-point model are available, else dlib's example
+    faces (the bundled stills).  Anything else is one imglab XML path.
+    """
     if value == "default":
-        return default_faces_dir() / (TRAIN_XML if role == "train" else VALIDATION_XML)
+        from .default_data import default_sets
+
+        sets = default_sets(progress=progress)
+        if sets is not None:
+            xmls = sets.train if role == "train" else sets.validation
+            counts = sets.manifest["counts"]
+            n = sum(counts[r]["faces"] + counts[r]["augmented"] for r in counts
+                    if r.startswith(role))
+            return list(xmls), (f"distilled from video and stills by {sets.manifest['teacher']}"
+                                f" ({n} {role} faces, {sets.folder.name})")
+        path = default_faces_dir() / (TRAIN_XML if role == "train" else VALIDATION_XML)
+        return [path], ("dlib's example faces (the bundled stills: the shared videos or dlib's "
+                        "68-point model were not found)")
     path = Path(value).expanduser()
     if not path.is_file():
         raise DatasetError(f"search space data.{role}: {path} is not a file")
-    return path
+    return [path], str(path)
+
+
+def resolve_xml(value: str, role: str) -> Path:
+    """A space's ``data.train`` / ``data.validation`` as one XML path (the first of
+    :func:`resolve_xmls`)."""
+    return resolve_xmls(value, role)[0][0]
 
 
 @dataclass
 class FaceSets:
-    """Training samples, and the validation faces as (image, boxes) items with their truth."""
+    """Training samples, and the validation faces as (image, boxes) items with their truth;
+    the XMLs they came from and a description of each side."""
 
     train: list
     items: list
     truth: np.ndarray
-    train_xml: Path
-    validation_xml: Path
+    train_xmls: list
+    validation_xmls: list
+    description: dict
 
     @property
     def n_validation(self) -> int:
         return int(self.truth.shape[0])
 
 
-def load_face_sets(data: dict) -> FaceSets:
-    """Load ``{"train": ..., "validation": ...}`` (paths or ``default``)."""
-    from ..data import group_by_image, load_gray, load_imglab
+def _samples(xmls: list[Path]) -> list:
+    from ..data import load_imglab
 
-    train_xml = resolve_xml(data.get("train", "default"), "train")
-    valid_xml = resolve_xml(data.get("validation", "default"), "validation")
-    train = [s for s in load_imglab(train_xml) if not s.ignore]
-    valid = [s for s in load_imglab(valid_xml) if not s.ignore]
+    return [s for x in xmls for s in load_imglab(x) if not s.ignore]
+
+
+def load_face_sets(data: dict, *, progress: bool = True) -> FaceSets:
+    """Load ``{"train": ..., "validation": ...}`` (paths or ``default``)."""
+    from ..data import group_by_image, load_gray
+
+    train_xmls, train_text = resolve_xmls(data.get("train", "default"), "train",
+                                          progress=progress)
+    valid_xmls, valid_text = resolve_xmls(data.get("validation", "default"), "validation",
+                                          progress=progress)
+    train, valid = _samples(train_xmls), _samples(valid_xmls)
     if not train or not valid:
-        raise DatasetError(f"{train_xml if not train else valid_xml}: no (non-ignored) faces")
+        where = ", ".join(map(str, train_xmls if not train else valid_xmls))
+        raise DatasetError(f"{where}: no (non-ignored) faces")
     n = {len(s.landmarks) if s.landmarks is not None else 0 for s in train + valid}
     if len(n) != 1 or 0 in n:
-        raise DatasetError(f"{train_xml}, {valid_xml}: every face needs the same number of "
-                           f"landmarks, got counts {sorted(n)}")
+        raise DatasetError(", ".join(map(str, train_xmls + valid_xmls)) + ": every face needs "
+                           f"the same number of landmarks, got counts {sorted(n)}")
     items, truth = [], []
     for path, group in group_by_image(valid):
         items.append((load_gray(path), np.array([s.box for s in group], dtype=np.int64)))
         truth += [s.landmarks for s in group]
-    return FaceSets(train, items, np.stack(truth).astype(np.float64), train_xml, valid_xml)
+    return FaceSets(train, items, np.stack(truth).astype(np.float64), train_xmls, valid_xmls,
+                    {"train": train_text, "validation": valid_text})

@@ -21,6 +21,7 @@ import numpy as np
 from ..bitwidth import byte_count
 from ..errors import ConfigError
 from ..verify.ert_project import MAC_KEYS
+from .schema import trains_from_scratch
 from .space import SearchSpace, quant_fields, section
 
 #: estimator memories that hold working data, not model constants
@@ -87,10 +88,14 @@ def check_design(config: dict) -> None:
     hls, train = section(config, "hls"), section(config, "train")
     trees = int(train.get("num_trees_per_cascade_level",
                           TrainOptions().num_trees_per_cascade_level))
+    source = "train.num_trees_per_cascade_level"
+    if not trains_from_scratch(config.get("pretrained.model")):
+        trees = int(config.get("pretrained.trees_per_cascade", 1 << 30))
+        source = "pretrained.trees_per_cascade"
     lanes = int(hls.get("trees_in_parallel", 1))
     if lanes > trees:
         raise ConfigError(f"hls.trees_in_parallel = {lanes} is outside its allowed range "
-                          f"[1, {trees}] (train.num_trees_per_cascade_level)")
+                          f"[1, {trees}] ({source})")
     method = section(config, "leaf_codebook").get("method", "none")
     if method != "none" and hls.get("leaf_storage") == "ddr":
         raise ConfigError(f"hls.leaf_storage = 'ddr' is not available with leaf_codebook.method "
@@ -161,14 +166,32 @@ class ERTEvaluator:
             raise ConfigError(f"search space target {self.target.name!r} is a "
                               f"{self.target.kind}; ERT exploration estimates an FPGA kernel")
         self.faces = faces if faces is not None else load_face_sets(space.data)
+        self._models: dict = {}   # recent float models by their options (insertion order)
+        self._loaded: dict = {}   # pretrained models by name
 
     def train(self, config: dict, clock: _Clock | None = None):
+        """The trial's float model: trained on the training faces, or a cut of a pretrained
+        model (``pretrained.*``); the last few are kept, so that trials that differ only in
+        quantization or design share one."""
         from ..ert.trainer import ERTTrainer
 
         clock = clock or _Clock()
-        trainer = ERTTrainer.from_mapping(train_options(config, self.num_threads),
-                                          "search space train")
-        return clock.run("train", trainer.fit, self.faces.train)
+        pre = section(config, "pretrained")
+        if not trains_from_scratch(pre.get("model")):
+            from .pretrained import pretrained_variant
+
+            key = ("pretrained", tuple(sorted(pre.items())))
+            make = lambda: pretrained_variant(pre, self.faces.train, self._loaded)  # noqa: E731
+        else:
+            opts = train_options(config, self.num_threads)
+            key = ("train", tuple(sorted(opts.items())))
+            trainer = ERTTrainer.from_mapping(opts, "search space train")
+            make = lambda: trainer.fit(self.faces.train)  # noqa: E731
+        if key not in self._models:
+            self._models[key] = clock.run("train", make)
+            while len(self._models) > 4:
+                self._models.pop(next(iter(self._models)))
+        return self._models[key]
 
     def evaluate(self, config: dict, model=None) -> TrialOutcome:
         """Measure one configuration (``model``: an already trained ERTModel to reuse)."""

@@ -52,10 +52,10 @@ def explore(space: SearchSpace | None, out_dir: str | os.PathLike, *,
     study, space = open_study(space, url, study_name, resume=resume, heartbeat=heartbeat,
                               trials=trials)
     if space.kind == "ert" and workers:  # fail here, not in every worker, if data is missing
-        from .datasets import resolve_xml
+        from .datasets import resolve_xmls
 
-        for role in ("train", "validation"):
-            resolve_xml(space.data[role], role)
+        for role in ("train", "validation"):  # builds the default data once, here
+            resolve_xmls(space.data[role], role, progress=progress)
     atomic_write_text(out / "space.yaml", yaml.safe_dump(space.to_dict(), sort_keys=False))
     codes = []
     if workers:

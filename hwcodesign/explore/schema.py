@@ -13,7 +13,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from ..config import Choice, Constraint, Integer, Real, check_value
+from ..config import Boolean, Choice, Constraint, Integer, Real, String, check_value
 from ..errors import ConfigError
 
 LEAF_CODEBOOK_METHODS = ("none", "vq", "dl")
@@ -140,12 +140,37 @@ def _cnn_schema() -> dict:
             for key, c in CNN_CONSTRAINTS.items()}
 
 
+#: the keys of the pretrained section: a cut of a trained model instead of training
+PRETRAINED_CONSTRAINTS = {
+    "model": String(r"(?s).+", description="'none' (train) or a .dat path / dlib-68 / dlib-5"),
+    "cascades": Integer(1, 1000),
+    "trees_per_cascade": Integer(1, 100_000),
+    "refit_leaves": Boolean(),
+    "refit_nu": Real(0.0, 1.0, closed="right", as_float=True),
+}
+
+
+def _pretrained_schema() -> dict:
+    return {key: (constraint_check(c), isinstance(c, Integer))
+            for key, c in PRETRAINED_CONSTRAINTS.items()}
+
+
+def trains_from_scratch(model) -> bool:
+    """Whether a ``pretrained.model`` value (None when absent) means "train a model"."""
+    return model is None or model == "none"
+
+
 #: section name -> a function building {key: (value check, integer?)}
-SCHEMAS = {"train": _train_schema, "quant": _quant_schema,
+SCHEMAS = {"pretrained": _pretrained_schema, "train": _train_schema, "quant": _quant_schema,
            "leaf_codebook": _leaf_codebook_schema, "hls": _hls_schema, "cnn": _cnn_schema}
 #: dimensions that only exist under a condition: name -> (other dimension, its values)
 CONDITIONS = {"leaf_codebook.codewords": ("leaf_codebook.method", ("vq",)),
               "leaf_codebook.atoms": ("leaf_codebook.method", ("dl",)),
               "leaf_codebook.nonzeros": ("leaf_codebook.method", ("dl",)),
               "cnn.c": ("cnn.method", ("dl",)),
-              "cnn.alpha": ("cnn.method", ("dl",))}
+              "cnn.alpha": ("cnn.method", ("dl",)),
+              **{f"pretrained.{k}": ("pretrained.model", lambda v: not trains_from_scratch(v))
+                 for k in ("cascades", "trees_per_cascade", "refit_leaves")},
+              "pretrained.refit_nu": ("pretrained.refit_leaves", (True,))}
+#: sections whose every dimension exists only under a condition (as CONDITIONS)
+SECTION_CONDITIONS = {"train": ("pretrained.model", trains_from_scratch)}

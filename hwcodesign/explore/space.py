@@ -12,6 +12,8 @@ A space names what varies and what is measured::
     objectives: [nme_fixed, latency_ms, bram18]   # see METRICS for names and directions
     budgets: ["latency_ms <= 1.0", "bram18 <= target"]
     color_by: train.tree_depth   # the parameter that colours the Pareto plots
+    pretrained:   {model: [none, dlib-68], cascades: [4, 6], trees_per_cascade: [10, 25],
+                   refit_leaves: [false, true], refit_nu: 0.2}   # cuts of a trained model
     train:        {cascade_depth: [4, 6, 8], tree_depth: {low: 2, high: 5}, nu: 0.1, ...}
     quant:        {leaf_bits: [8, 12, 16], coordinate_bits: 32, threshold_bits: 9}
     leaf_codebook: {method: [none, vq, dl], codewords: [64, 256], atoms: [32], nonzeros: [2]}
@@ -21,6 +23,12 @@ Every parameter is a scalar (fixed), a list (the choices) or a range ``{low, hig
 optional ``step`` or ``log: true``.  Each key is checked against its section's schema and each
 value (every choice, both ends of a range) against the allowed range of the option it sets: an
 unknown key or a bad value is a ConfigError naming the key and what is allowed.
+
+``pretrained``: a trial with ``model`` other than ``none`` does not train: it takes the first
+``cascades`` cascades of that model (a ``.dat`` path, ``dlib-68`` or ``dlib-5``), each with its
+first ``trees_per_cascade`` trees, optionally with every leaf re-fitted on the training data
+(``refit_leaves``, shrinkage ``refit_nu``); the ``train`` parameters apply only to
+``model: none`` trials.
 
 ``kind: cnn`` spaces have a ``cnn`` section instead of ``train``/``quant``/``leaf_codebook``/
 ``hls``: ``model`` (digits), ``method`` (vq | dl), ``subspace_dim`` (N'), ``ratio`` (rho: one
@@ -53,7 +61,7 @@ from ..config import (
     unknown_field,
 )
 from ..errors import ConfigError
-from .schema import CNN_MODELS, CONDITIONS, SCHEMAS, coordinate_spec
+from .schema import CNN_MODELS, CONDITIONS, SCHEMAS, SECTION_CONDITIONS, coordinate_spec
 
 #: metric name -> (direction, what it is); "minimize" unless noted
 METRICS = {
@@ -87,9 +95,9 @@ KINDS = ("ert", "cnn")
 DEFAULT_SPACE = "ert_default.yaml"
 
 _TOP_KEYS = ("name", "kind", "target", "data", "trials", "sampler", "seed", "objectives",
-             "budgets", "color_by", "train", "quant", "leaf_codebook", "hls", "cnn",
-             "description")
-_SECTIONS = {"ert": ("train", "quant", "leaf_codebook", "hls"), "cnn": ("cnn",)}
+             "budgets", "color_by", "pretrained", "train", "quant", "leaf_codebook", "hls",
+             "cnn", "description")
+_SECTIONS = {"ert": ("pretrained", "train", "quant", "leaf_codebook", "hls"), "cnn": ("cnn",)}
 _STEP = Real(0, None, closed="neither")
 _BUDGET = re.compile(r"^\s*([a-z_0-9]+)\s*(<=|>=|<|>)\s*(\S+)\s*$")
 
@@ -249,9 +257,13 @@ class SearchSpace:
 
     # -- sampling ------------------------------------------------------------------
     def active(self, name: str, chosen: dict) -> bool:
-        """Whether dimension ``name`` applies given the values chosen so far."""
-        cond = CONDITIONS.get(name)
-        return cond is None or chosen.get(cond[0]) in cond[1]
+        """Whether dimension ``name`` applies given the values chosen so far (a condition is
+        a tuple of values or a test of the other dimension's value, None when unchosen)."""
+        cond = CONDITIONS.get(name) or SECTION_CONDITIONS.get(name.split(".", 1)[0])
+        if cond is None:
+            return True
+        value = chosen.get(cond[0])
+        return cond[1](value) if callable(cond[1]) else value in cond[1]
 
     def sample(self, trial) -> dict:
         """Concrete values ``{"section.key": value}`` for an Optuna trial."""
@@ -391,7 +403,7 @@ def _dimensions(data, kind: str, where: str) -> dict[str, Dimension]:
     """The dimensions of every section present, in section order."""
     dims: dict[str, Dimension] = {}
     allowed_sections = _SECTIONS[kind]
-    for sec in ("train", "quant", "leaf_codebook", "hls", "cnn"):
+    for sec in ("pretrained", "train", "quant", "leaf_codebook", "hls", "cnn"):
         if sec not in data:
             continue
         _need(sec in allowed_sections, f"{where}: section {sec!r} does not apply to kind "

@@ -88,7 +88,9 @@ def videos_dir() -> Path | None:
 
 def default_sets(*, recipe: dict | None = None, progress: bool = True) -> DefaultSets | None:
     """The distilled default data, built and cached on first use; None when the videos or the
-    teacher are missing.  ``recipe`` overrides :data:`RECIPE` (tests use short ones)."""
+    teacher are missing.  ``recipe`` overrides :data:`RECIPE` (tests use short ones: a
+    ``limits`` mapping of VideoOptions per kind, e.g. ``{"video": {"max_frames": 12}}``, and
+    ``dlib_stills``, the names of the faces folder's images to use)."""
     from .datasets import bundled_faces_dir, default_faces_dir
 
     recipe = RECIPE if recipe is None else recipe
@@ -126,8 +128,10 @@ def _sources(recipe: dict, vids: Path, stills_dir: Path) -> dict[str, list[Path]
     image of the faces folder)."""
     from ..data.video import STILL_EXTENSIONS
 
+    only = recipe.get("dlib_stills")  # None: every image of the faces folder
     dlib_stills = sorted(p for p in stills_dir.iterdir()
-                         if p.suffix.lower() in STILL_EXTENSIONS)
+                         if p.suffix.lower() in STILL_EXTENSIONS and (only is None
+                                                                      or p.name in only))
     return {"train_video": [vids / n for n in recipe["train_videos"]],
             "train_stills": dlib_stills + [vids / n for n in recipe["train_stills"]],
             "validation_video": [vids / n for n in recipe["validation_videos"]],

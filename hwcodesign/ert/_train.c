@@ -293,9 +293,141 @@ static PyObject *split_sums(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* Group the samples by node (a stable counting sort): order and starts as split_sums takes
+ * them.  counts: scratch of nodes + 1. */
+static void group_by_node(const Py_ssize_t *node_of, Py_ssize_t samples, Py_ssize_t nodes,
+                          Py_ssize_t *order, Py_ssize_t *starts, Py_ssize_t *fill) {
+    memset(starts, 0, (size_t)(nodes + 1) * sizeof(Py_ssize_t));
+    for (Py_ssize_t s = 0; s < samples; ++s)
+        ++starts[node_of[s] + 1];
+    for (Py_ssize_t n = 0; n < nodes; ++n)
+        starts[n + 1] += starts[n];
+    memcpy(fill, starts, (size_t)nodes * sizeof(Py_ssize_t));
+    for (Py_ssize_t s = 0; s < samples; ++s)
+        order[fill[node_of[s]]++] = s;
+}
+
+/* The best candidate of node n (the first of the highest scores, as numpy's argmax):
+ * score = |L|^2 / nL + |R|^2 / nR in double, each square sum added in coordinate order, R the
+ * node's sum less L; -1 when a side is empty. */
+static Py_ssize_t best_split(const float *sums, const int64_t *counts, Py_ssize_t k,
+                             Py_ssize_t dim) {
+    const float *node = sums + k * dim;
+    const double n_all = (double)counts[k];
+    Py_ssize_t best = 0;
+    double best_score = 0.0;
+    for (Py_ssize_t j = 0; j < k; ++j) {
+        const double nl = (double)counts[j], nr = n_all - nl;
+        double score = -1.0;
+        if (counts[j] > 0 && counts[k] - counts[j] > 0) {
+            double sl = 0.0, sr = 0.0;
+            for (Py_ssize_t d = 0; d < dim; ++d) {
+                const double l = (double)sums[j * dim + d];
+                const double r = (double)node[d] - l;
+                sl += l * l;
+                sr += r * r;
+            }
+            score = sl / nl + sr / nr;
+        }
+        if (j == 0 || score > best_score) {
+            best = j;
+            best_score = score;
+        }
+    }
+    return best;
+}
+
+/* grow_tree(feat, resid, i1, i2, th, depth, threads, best, leaf_of, leaf_sums, leaf_counts)
+ *
+ * One tree, breadth first: at each level the split sums of every node (as split_sums), the
+ * best candidate per node (best_split), and the samples moved to the children.  i1, i2 intp
+ * and th float32 (2^depth - 1, k): the candidates of every node in breadth-first order.
+ * Writes best int64 (2^depth - 1,) the chosen candidate per node, leaf_of intp (S,) each
+ * sample's leaf, leaf_sums float64 (2^depth, D) and leaf_counts int64 (2^depth,): each leaf's
+ * residual sum (the chosen split's left sum, and the node's sum less it) and sample count.
+ * The trainer's per-level numpy path computes the same bits. */
+static PyObject *grow_tree(PyObject *self, PyObject *args) {
+    Py_buffer feat, resid, i1, i2, th, best, leaf_of, leaf_sums, leaf_counts;
+    int depth, threads;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*iiw*w*w*w*", &feat, &resid, &i1, &i2, &th, &depth,
+                          &threads, &best, &leaf_of, &leaf_sums, &leaf_counts))
+        return NULL;
+    const Py_ssize_t samples = leaf_of.len / (Py_ssize_t)sizeof(Py_ssize_t);
+    const Py_ssize_t splits = ((Py_ssize_t)1 << depth) - 1, half = (Py_ssize_t)1 << (depth - 1);
+    const Py_ssize_t k = th.len / (Py_ssize_t)sizeof(float) / splits, cols = k + 1;
+    const Py_ssize_t dim = samples ? resid.len / (Py_ssize_t)sizeof(float) / samples : 0;
+    Job job = {
+        .feat = (const uint8_t *)feat.buf, .resid = (const float *)resid.buf,
+        .samples = samples, .pool = samples ? feat.len / samples : 0, .dim = dim,
+        .cols = cols, .slices = dim > 0 ? (dim + WIDTH - 1) / WIDTH : 1,
+    };
+    Py_ssize_t *node_of = (Py_ssize_t *)leaf_of.buf;
+    Py_ssize_t *order = malloc((size_t)(samples + 1) * sizeof(Py_ssize_t));
+    Py_ssize_t *starts = malloc((size_t)(half + 1) * sizeof(Py_ssize_t));
+    Py_ssize_t *fill = malloc((size_t)(half + 1) * sizeof(Py_ssize_t));
+    float *sums = malloc((size_t)half * (size_t)cols * (size_t)(dim > 0 ? dim : 1) * sizeof(float));
+    int64_t *counts = malloc((size_t)half * (size_t)cols * sizeof(int64_t));
+    job.go = malloc((size_t)(samples > 0 ? samples : 1) * (size_t)cols * sizeof(float));
+    int failed = !order || !starts || !fill || !sums || !counts || !job.go;
+    if (!failed) {
+        Py_BEGIN_ALLOW_THREADS
+        int64_t *chosen = (int64_t *)best.buf;
+        double *lsum = (double *)leaf_sums.buf;
+        int64_t *lcount = (int64_t *)leaf_counts.buf;
+        memset(node_of, 0, (size_t)samples * sizeof(Py_ssize_t));
+        for (int level = 0; level < depth && !failed; ++level) {
+            const Py_ssize_t nodes = (Py_ssize_t)1 << level, first = nodes - 1;
+            group_by_node(node_of, samples, nodes, order, starts, fill);
+            job.order = order;
+            job.starts = starts;
+            job.nodes = nodes;
+            job.i1 = (const Py_ssize_t *)i1.buf + first * k;
+            job.i2 = (const Py_ssize_t *)i2.buf + first * k;
+            job.th = (const float *)th.buf + first * k;
+            job.sums = sums;
+            job.counts = counts;
+            memset(sums, 0, (size_t)nodes * (size_t)cols * (size_t)dim * sizeof(float));
+            failed = run_pass(&job, 0, (samples + ROWS - 1) / ROWS, threads)
+                     || run_pass(&job, 1, nodes * job.slices, threads);
+            for (Py_ssize_t n = 0; n < nodes && !failed; ++n)
+                chosen[first + n] = best_split(sums + n * cols * dim, counts + n * cols, k, dim);
+            for (Py_ssize_t s = 0; s < samples && !failed; ++s) {
+                const Py_ssize_t n = node_of[s], c = first + n, j = chosen[c];
+                const uint8_t *f = job.feat + s * job.pool;
+                const Py_ssize_t a = ((const Py_ssize_t *)i1.buf)[c * k + j];
+                const Py_ssize_t b = ((const Py_ssize_t *)i2.buf)[c * k + j];
+                const int left = (float)((int)f[a] - (int)f[b]) > ((const float *)th.buf)[c * k + j];
+                node_of[s] = 2 * n + (left ? 0 : 1);
+            }
+            if (level == depth - 1 && !failed) {
+                for (Py_ssize_t n = 0; n < nodes; ++n) {
+                    const Py_ssize_t j = chosen[first + n];
+                    const float *l = sums + (n * cols + j) * dim, *all = sums + (n * cols + k) * dim;
+                    for (Py_ssize_t d = 0; d < dim; ++d) {
+                        lsum[(2 * n) * dim + d] = (double)l[d];
+                        lsum[(2 * n + 1) * dim + d] = (double)all[d] - (double)l[d];
+                    }
+                    lcount[2 * n] = counts[n * cols + j];
+                    lcount[2 * n + 1] = counts[n * cols + k] - counts[n * cols + j];
+                }
+            }
+        }
+        Py_END_ALLOW_THREADS
+    }
+    free(order); free(starts); free(fill); free(sums); free(counts); free(job.go);
+    PyBuffer_Release(&feat); PyBuffer_Release(&resid); PyBuffer_Release(&i1);
+    PyBuffer_Release(&i2); PyBuffer_Release(&th); PyBuffer_Release(&best);
+    PyBuffer_Release(&leaf_of); PyBuffer_Release(&leaf_sums); PyBuffer_Release(&leaf_counts);
+    if (failed)
+        return PyErr_NoMemory();
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef methods[] = {
     {"split_sums", split_sums, METH_VARARGS,
      "Left residual sums and counts of every node's candidate splits (sample order)."},
+    {"grow_tree", grow_tree, METH_VARARGS,
+     "Grow one tree breadth first: best splits, each sample's leaf, leaf sums and counts."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -288,40 +288,61 @@ class ERTTrainer:
     def _fit_tree(self, rng, feat, state: _State, pair_cdf):
         """Grow one tree on the residuals and apply its leaves to the samples' shapes; return
         (split_idx (S, 2), split_thresh (S,), leaves (L, 2N)).  The tree is grown breadth
-        first, every node of a level searched in one pass over the samples."""
+        first, every node of a level searched in one pass over the samples: in one compiled
+        call for the whole tree, or level by level in numpy (the same bits)."""
         o = self.options
         depth, k = o.tree_depth, o.num_test_splits
-        n_samples, dim = state.resid.shape
-        node_of = np.zeros(n_samples, dtype=np.intp)               # node within its level
-        split_idx, split_thresh = [], []
-        for level in range(depth):
-            nodes = 2 ** level
-            at = np.arange(nodes)
-            i1, i2, th = (a.reshape(nodes, k) for a in self._draw_splits(rng, pair_cdf,
-                                                                          nodes * k))
-            left_sum, left_n, node_sum, node_n = state.scan(feat, node_of, i1, i2, th)
-            left_sum = left_sum.astype(np.float64)
-            right_n = node_n[:, None] - left_n
-            right_sum = node_sum.astype(np.float64)[:, None, :] - left_sum
-            with np.errstate(divide="ignore", invalid="ignore"):
-                score = np.where((left_n > 0) & (right_n > 0),
-                                 (left_sum ** 2).sum(axis=2) / left_n
-                                 + (right_sum ** 2).sum(axis=2) / right_n, -1.0)
-            best = np.argmax(score, axis=1)                        # the first best, as dlib
-            b1, b2, bt = i1[at, best], i2[at, best], th[at, best]
-            split_idx.append(np.stack([b1, b2], axis=1))
-            split_thresh.append(bt)
-            rows = np.arange(n_samples)
-            go_left = (feat[rows, b1[node_of]].astype(np.int16) - feat[rows, b2[node_of]]
-                       > bt[node_of])
-            node_of = 2 * node_of + (~go_left)
-        # children of the last level: left = the chosen split's left sum, right = the rest
-        sums = np.stack([left_sum[at, best], right_sum[at, best]], axis=1).reshape(2 * nodes, -1)
-        counts = np.stack([left_n[at, best], right_n[at, best]], axis=1).reshape(-1, 1)
-        leaves = state.leaf_values(node_of, sums, counts, o.nu)
-        state.apply_leaves(node_of, leaves)
-        return (np.concatenate(split_idx).astype(np.int64),
-                np.concatenate(split_thresh).astype(np.float32), leaves)
+        # every level's candidates, drawn in the order the level-by-level search draws them
+        draws = [self._draw_splits(rng, pair_cdf, (2 ** level) * k) for level in range(depth)]
+        i1, i2, th = (np.ascontiguousarray(np.concatenate([d[i] for d in draws])
+                                           .reshape(-1, k)) for i in range(3))
+        if _train is not None:
+            best = np.empty(2 ** depth - 1, dtype=np.int64)
+            leaf_of = np.empty(state.resid.shape[0], dtype=np.intp)
+            sums = np.empty((2 ** depth, state.resid.shape[1]), dtype=np.float64)
+            counts = np.empty(2 ** depth, dtype=np.int64)
+            _train.grow_tree(feat, state.resid, i1.astype(np.intp), i2.astype(np.intp),
+                             th.astype(np.float32), depth, state.threads, best, leaf_of, sums,
+                             counts)
+        else:
+            best, leaf_of, sums, counts = _grow_tree_numpy(feat, state, i1, i2, th, depth)
+        at = np.arange(len(best))
+        leaves = state.leaf_values(leaf_of, sums, counts[:, None], o.nu)
+        state.apply_leaves(leaf_of, leaves)
+        return (np.stack([i1[at, best], i2[at, best]], axis=1).astype(np.int64),
+                th[at, best].astype(np.float32), leaves)
+
+
+def _grow_tree_numpy(feat, state: _State, i1, i2, th, depth: int):
+    """The numpy twin of ``_train.grow_tree``: (best candidate per node, each sample's leaf,
+    leaf sums (L, D) float64, leaf counts (L,)).  Square sums are added in coordinate order
+    (cumsum), as the C code adds them."""
+    n_samples = state.resid.shape[0]
+    rows = np.arange(n_samples)
+    node_of = np.zeros(n_samples, dtype=np.intp)               # node within its level
+    best_all = []
+    for level in range(depth):
+        nodes, first = 2 ** level, 2 ** level - 1
+        c1, c2, ct = i1[first:first + nodes], i2[first:first + nodes], th[first:first + nodes]
+        left_sum, left_n, node_sum, node_n = state.scan(feat, node_of, c1, c2, ct)
+        left_sum = left_sum.astype(np.float64)
+        right_n = node_n[:, None] - left_n
+        right_sum = node_sum.astype(np.float64)[:, None, :] - left_sum
+        with np.errstate(divide="ignore", invalid="ignore"):
+            score = np.where((left_n > 0) & (right_n > 0),
+                             np.cumsum(left_sum ** 2, axis=2)[..., -1] / left_n
+                             + np.cumsum(right_sum ** 2, axis=2)[..., -1] / right_n, -1.0)
+        best = np.argmax(score, axis=1)                        # the first best, as dlib
+        best_all.append(best)
+        at = np.arange(nodes)
+        b1, b2, bt = c1[at, best], c2[at, best], ct[at, best]
+        go_left = (feat[rows, b1[node_of]].astype(np.int16) - feat[rows, b2[node_of]]
+                   > bt[node_of])
+        node_of = 2 * node_of + (~go_left)
+    # children of the last level: left = the chosen split's left sum, right = the rest
+    sums = np.stack([left_sum[at, best], right_sum[at, best]], axis=1).reshape(2 * nodes, -1)
+    counts = np.stack([left_n[at, best], right_n[at, best]], axis=1).reshape(-1)
+    return np.concatenate(best_all), node_of, sums, counts
 
 
 class _State:

@@ -337,7 +337,8 @@ static Py_ssize_t best_split(const float *sums, const int64_t *counts, Py_ssize_
     return best;
 }
 
-/* grow_tree(feat, resid, i1, i2, th, depth, threads, best, leaf_of, leaf_sums, leaf_counts)
+/* grow_tree(feat, resid, i1, i2, th, depth, threads, nu, best, leaf_of, leaf_sums,
+ *           leaf_counts, leaves)
  *
  * One tree, breadth first: at each level the split sums of every node (as split_sums), the
  * best candidate per node (best_split), and the samples moved to the children.  i1, i2 intp
@@ -345,12 +346,15 @@ static Py_ssize_t best_split(const float *sums, const int64_t *counts, Py_ssize_
  * Writes best int64 (2^depth - 1,) the chosen candidate per node, leaf_of intp (S,) each
  * sample's leaf, leaf_sums float64 (2^depth, D) and leaf_counts int64 (2^depth,): each leaf's
  * residual sum (the chosen split's left sum, and the node's sum less it) and sample count.
- * The trainer's per-level numpy path computes the same bits. */
+ * With nu >= 0 (every sample has every coordinate) also the leaves, float32 (2^depth, D)
+ * nu * sum / count in double (0 for an empty leaf), subtracted from each sample's residual:
+ * the whole tree in one call.  The trainer's numpy path computes the same bits. */
 static PyObject *grow_tree(PyObject *self, PyObject *args) {
-    Py_buffer feat, resid, i1, i2, th, best, leaf_of, leaf_sums, leaf_counts;
+    Py_buffer feat, resid, i1, i2, th, best, leaf_of, leaf_sums, leaf_counts, leaves;
     int depth, threads;
-    if (!PyArg_ParseTuple(args, "y*y*y*y*y*iiw*w*w*w*", &feat, &resid, &i1, &i2, &th, &depth,
-                          &threads, &best, &leaf_of, &leaf_sums, &leaf_counts))
+    double nu;
+    if (!PyArg_ParseTuple(args, "y*w*y*y*y*iidw*w*w*w*w*", &feat, &resid, &i1, &i2, &th, &depth,
+                          &threads, &nu, &best, &leaf_of, &leaf_sums, &leaf_counts, &leaves))
         return NULL;
     const Py_ssize_t samples = leaf_of.len / (Py_ssize_t)sizeof(Py_ssize_t);
     const Py_ssize_t splits = ((Py_ssize_t)1 << depth) - 1, half = (Py_ssize_t)1 << (depth - 1);
@@ -412,12 +416,26 @@ static PyObject *grow_tree(PyObject *self, PyObject *args) {
                 }
             }
         }
+        if (nu >= 0 && !failed) {
+            float *lv = (float *)leaves.buf, *r = (float *)resid.buf;
+            for (Py_ssize_t l = 0; l < 2 * half; ++l)
+                for (Py_ssize_t d = 0; d < dim; ++d)
+                    lv[l * dim + d] = lcount[l] > 0
+                        ? (float)(nu * lsum[l * dim + d] / (double)lcount[l]) : 0.0f;
+            for (Py_ssize_t s = 0; s < samples; ++s) {
+                const float *restrict step = lv + node_of[s] * dim;
+                float *restrict rs = r + s * dim;
+                for (Py_ssize_t d = 0; d < dim; ++d)
+                    rs[d] -= step[d];
+            }
+        }
         Py_END_ALLOW_THREADS
     }
     free(order); free(starts); free(fill); free(sums); free(counts); free(job.go);
     PyBuffer_Release(&feat); PyBuffer_Release(&resid); PyBuffer_Release(&i1);
     PyBuffer_Release(&i2); PyBuffer_Release(&th); PyBuffer_Release(&best);
     PyBuffer_Release(&leaf_of); PyBuffer_Release(&leaf_sums); PyBuffer_Release(&leaf_counts);
+    PyBuffer_Release(&leaves);
     if (failed)
         return PyErr_NoMemory();
     Py_RETURN_NONE;

@@ -278,13 +278,6 @@ class ERTTrainer:
             cdf = np.cumsum(w.ravel())
         return cdf
 
-    def _draw_splits(self, rng, pair_cdf, count):
-        p = self.options.feature_pool_size
-        pairs = np.searchsorted(pair_cdf, rng.random(count) * pair_cdf[-1], side="right")
-        pairs = np.minimum(pairs, p * p - 1)
-        thresh = ((rng.random(count) * 256 - 128) / 2).astype(np.float32)
-        return pairs // p, pairs % p, thresh
-
     def _fit_tree(self, rng, feat, state: _State, pair_cdf):
         """Grow one tree on the residuals and apply its leaves to the samples' shapes; return
         (split_idx (S, 2), split_thresh (S,), leaves (L, 2N)).  The tree is grown breadth
@@ -292,25 +285,42 @@ class ERTTrainer:
         call for the whole tree, or level by level in numpy (the same bits)."""
         o = self.options
         depth, k = o.tree_depth, o.num_test_splits
-        # every level's candidates, drawn in the order the level-by-level search draws them
-        draws = [self._draw_splits(rng, pair_cdf, (2 ** level) * k) for level in range(depth)]
-        i1, i2, th = (np.ascontiguousarray(np.concatenate([d[i] for d in draws])
-                                           .reshape(-1, k)) for i in range(3))
+        i1, i2, th = self._draw_tree(rng, pair_cdf, depth, k)
+        n_leaves, dim = 2 ** depth, state.resid.shape[1]
         if _train is not None:
-            best = np.empty(2 ** depth - 1, dtype=np.int64)
+            best = np.empty(n_leaves - 1, dtype=np.int64)
             leaf_of = np.empty(state.resid.shape[0], dtype=np.intp)
-            sums = np.empty((2 ** depth, state.resid.shape[1]), dtype=np.float64)
-            counts = np.empty(2 ** depth, dtype=np.int64)
-            _train.grow_tree(feat, state.resid, i1.astype(np.intp), i2.astype(np.intp),
-                             th.astype(np.float32), depth, state.threads, best, leaf_of, sums,
-                             counts)
+            sums = np.empty((n_leaves, dim), dtype=np.float64)
+            counts = np.empty(n_leaves, dtype=np.int64)
+            leaves = np.empty((n_leaves, dim), dtype=np.float32)
+            # with every coordinate present the leaves are fitted and applied in C too
+            nu = o.nu if state.all_present else -1.0
+            _train.grow_tree(feat, state.resid, i1, i2, th, depth, state.threads, nu, best,
+                             leaf_of, sums, counts, leaves)
         else:
             best, leaf_of, sums, counts = _grow_tree_numpy(feat, state, i1, i2, th, depth)
+        if _train is None or not state.all_present:
+            leaves = state.leaf_values(leaf_of, sums, counts[:, None], o.nu)
+            state.apply_leaves(leaf_of, leaves)
         at = np.arange(len(best))
-        leaves = state.leaf_values(leaf_of, sums, counts[:, None], o.nu)
-        state.apply_leaves(leaf_of, leaves)
         return (np.stack([i1[at, best], i2[at, best]], axis=1).astype(np.int64),
-                th[at, best].astype(np.float32), leaves)
+                th[at, best], leaves)
+
+    def _draw_tree(self, rng, pair_cdf, depth: int, k: int):
+        """Every node's ``k`` candidates (i1, i2 intp and th float32, (2^depth - 1, k),
+        breadth first), per level the pairs' uniforms, then the thresholds' (a pair with probability
+        proportional to its weight in ``pair_cdf``, a threshold uniform in [-64, 64))."""
+        p = self.options.feature_pool_size
+        n = (2 ** depth - 1) * k
+        u = rng.random(2 * n)
+        ends = np.cumsum([0] + [(2 ** level) * k for level in range(depth)])
+        pair_u = np.concatenate([u[2 * a:a + b] for a, b in zip(ends[:-1], ends[1:])])
+        thresh_u = np.concatenate([u[a + b:2 * b] for a, b in zip(ends[:-1], ends[1:])])
+        pairs = np.searchsorted(pair_cdf, pair_u * pair_cdf[-1], side="right")
+        pairs = np.minimum(pairs, p * p - 1)
+        thresh = ((thresh_u * 256 - 128) / 2).astype(np.float32)
+        return ((pairs // p).astype(np.intp).reshape(-1, k),
+                (pairs % p).astype(np.intp).reshape(-1, k), thresh.reshape(-1, k))
 
 
 def _grow_tree_numpy(feat, state: _State, i1, i2, th, depth: int):

@@ -17,6 +17,7 @@ import pytest
 import yaml
 
 from hwcodesign.cli import main
+from hwcodesign.data import load_imglab
 
 
 def _write_space(path: Path, faces: Path, **extra) -> Path:
@@ -241,16 +242,24 @@ def test_a_configuration_measured_before_is_reused_not_retrained(tmp_path, dlib_
 
 
 def test_the_default_command_runs_the_bundled_space_on_the_shared_faces(tmp_path, dlib_faces):
+    """The README's main job (one trial): on the distilled default data when the shared
+    videos are there (built once, cached), else on dlib's example faces."""
     env = {k: v for k, v in os.environ.items() if k != "HWCODESIGN_DATA"}
     env["HWCODESIGN_SHARED_DATA"] = str(dlib_faces.parent)
     out = tmp_path / "default"
     run = subprocess.run([sys.executable, "-m", "hwcodesign", "explore", "--quiet",
                           "--out", str(out), "--trials", "1", "--workers", "1"],
-                         capture_output=True, text=True, timeout=240, env=env)
+                         capture_output=True, text=True, timeout=900, env=env)
     assert run.returncode == 0, run.stderr
-    assert "1 completed" in run.stdout
+    assert "1 completed" in run.stdout and "within budgets: trial 0" in run.stdout
     records = json.loads((out / "results" / "trials.json").read_text())
     assert records["study"] == "ert-default" and records["space"]["target"] == "zcu104"
     (trial,) = records["trials"]
-    assert trial["metrics"]["validation_faces"] == 25 and trial["metrics"]["counts_match"]
-    assert "## Pareto set" in (out / "results" / "report.md").read_text()
+    note = json.loads((out / "data.json").read_text())
+    faces = sum(len(load_imglab(x)) for x in note["xmls"]["validation"])
+    assert trial["metrics"]["validation_faces"] == faces and trial["metrics"]["counts_match"]
+    distilled = (dlib_faces.parent / "videos").is_dir()
+    assert ("held-out" in note["description"]["validation"]) == distilled
+    assert faces > 25 if distilled else faces == 25
+    report = (out / "results" / "report.md").read_text()
+    assert "## Pareto set" in report and "- data: train " in report

@@ -67,11 +67,7 @@ def resolve_xmls(value: str, role: str, *, progress: bool = True) -> tuple[list[
         sets = default_sets(progress=progress)
         if sets is not None:
             xmls = sets.train if role == "train" else sets.validation
-            counts = sets.manifest["counts"]
-            n = sum(counts[r]["faces"] + counts[r]["augmented"] for r in counts
-                    if r.startswith(role))
-            return list(xmls), (f"distilled from video and stills by {sets.manifest['teacher']}"
-                                f" ({n} {role} faces, {sets.folder.name})")
+            return list(xmls), _distilled_text(sets.manifest, role, sets.folder.name)
         path = default_faces_dir() / (TRAIN_XML if role == "train" else VALIDATION_XML)
         return [path], ("dlib's example faces (the bundled stills: the shared videos or dlib's "
                         "68-point model were not found)")
@@ -79,6 +75,17 @@ def resolve_xmls(value: str, role: str, *, progress: bool = True) -> tuple[list[
     if not path.is_file():
         raise DatasetError(f"search space data.{role}: {path} is not a file")
     return [path], str(path)
+
+
+def _distilled_text(manifest: dict, role: str, folder: str) -> str:
+    """One line on a side of the distilled data: sources and face count."""
+    counts, sources = manifest["counts"], manifest["sources"]
+    n = sum(c["faces"] + c["augmented"] for r, c in counts.items() if r.startswith(role))
+    videos, stills = sources[f"{role}_video"], sources[f"{role}_stills"]
+    what = ("faces distilled by dlib-68 (with augmentation)" if role == "train"
+            else "held-out faces labelled by dlib-68")
+    return (f"{n} {what} from {', '.join(videos)} and {len(stills)} still(s) "
+            f"(cache {folder})")
 
 
 def resolve_xml(value: str, role: str) -> Path:

@@ -44,10 +44,13 @@ def pretrained_variant(pre: dict, train_samples, loaded: dict):
 
 
 def describe(config: dict) -> str:
-    """How a trial's model was made, in a few words (``trained`` or ``dlib-68 6x25 refit``)."""
+    """How a trial's model was made, in a few words (``trained 8x50 depth 4`` or
+    ``dlib-68 6x25 refit``: cascades x trees per cascade)."""
     model = config.get("pretrained.model")
     if model is None or model == "none":
-        return "trained"
+        return (f"trained {config.get('train.cascade_depth', '?')}x"
+                f"{config.get('train.num_trees_per_cascade_level', '?')} depth "
+                f"{config.get('train.tree_depth', '?')}")
     text = f"{model} {config.get('pretrained.cascades', 'all')}x" \
            f"{config.get('pretrained.trees_per_cascade', 'all')}"
     return text + (" refit" if config.get("pretrained.refit_leaves") else "")

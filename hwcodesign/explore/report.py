@@ -272,13 +272,19 @@ def _timing_line(records: list[dict]) -> str:
 
 
 def markdown_report(records: list[dict], space: SearchSpace, study_name: str,
-                    plots: dict[str, bytes], embed: bool) -> str:
-    """The report as Markdown; ``embed`` puts the plots inline as data URIs."""
+                    plots: dict[str, bytes], embed: bool, data: dict | None = None) -> str:
+    """The report as Markdown; ``embed`` puts the plots inline as data URIs; ``data`` the
+    exploration's data note (:mod:`.by_source`)."""
+    from .by_source import source_lines
+
     front = pareto_front(records, space)
     lines = [f"# Design-space exploration: {space.name}", ""]
     if space.description:
         lines += [space.description.strip(), ""]
     lines += _summary_lines(records, space, study_name)
+    if data:
+        lines += [f"- data: train {data['description']['train']}; validation "
+                  f"{data['description']['validation']}"]
     t = _timing_line(records)
     if t:
         lines.append(t)
@@ -292,6 +298,10 @@ def markdown_report(records: list[dict], space: SearchSpace, study_name: str,
                   "--out PROJECT`"]
     except ConfigError:
         pass
+    by_source = source_lines(records, space)
+    if by_source:
+        lines += ["", "## Trained from scratch and cuts of a pretrained model (best within "
+                  "budgets)", ""] + by_source
     first = space.objectives[0]
     if first != "model_bytes":
         pool = [r for r in feasible(records) if r.get("duplicate_of") is None]
@@ -356,8 +366,11 @@ def write_results(study, space: SearchSpace, out_dir: str | os.PathLike) -> Path
                 plots[f"pareto_{y}_vs_{x}.png"] = pareto_plot(records, space, y, x)
         for name, png in plots.items():
             (tmp / name).write_bytes(png)
+        from .by_source import read_data_note
+
         atomic_write_text(tmp / "report.md", markdown_report(records, space, study.study_name,
-                                                             plots, embed=False))
+                                                             plots, embed=False,
+                                                             data=read_data_note(out)))
         atomic_write_text(tmp / "report.html", html_report(records, space, study.study_name,
                                                            plots))
         old = None

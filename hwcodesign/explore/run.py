@@ -52,10 +52,13 @@ def explore(space: SearchSpace | None, out_dir: str | os.PathLike, *,
     study, space = open_study(space, url, study_name, resume=resume, heartbeat=heartbeat,
                               trials=trials)
     if space.kind == "ert" and workers:  # fail here, not in every worker, if data is missing
+        from .by_source import write_data_note
         from .datasets import resolve_xmls
 
-        for role in ("train", "validation"):  # builds the default data once, here
-            resolve_xmls(space.data[role], role, progress=progress)
+        resolved = {role: resolve_xmls(space.data[role], role, progress=progress)
+                    for role in ("train", "validation")}  # builds the default data once, here
+        write_data_note(out, {r: text for r, (_, text) in resolved.items()},
+                        {r: xmls for r, (xmls, _) in resolved.items()})
     atomic_write_text(out / "space.yaml", yaml.safe_dump(space.to_dict(), sort_keys=False))
     codes = []
     if workers:
@@ -69,4 +72,10 @@ def explore(space: SearchSpace | None, out_dir: str | os.PathLike, *,
                       + " | ".join(tail), file=sys.stderr)
     counts = trial_counts(study)
     results = write_results(study, space, out)
+    if space.kind == "ert":
+        from .by_source import closing_lines, read_data_note
+        from .report import trial_records
+
+        for line in closing_lines(trial_records(study), space, read_data_note(out)):
+            print(line)
     return ExploreResult(study.study_name, url, results, counts, codes)

@@ -1,6 +1,8 @@
 # Leaf codebooks as design dimensions (hwcodesign explore --space ert_codebooks.yaml): plain,
-# VQ and DL leaves of 68-point ERT variants trained on dlib's example faces, for a ZCU104.
-# Codebook memories are on chip, so the leaf storage is BRAM or URAM here.
+# VQ and DL leaves of 68-point ERT variants trained on the default data (faces distilled from
+# video, validated on held-out sources; dlib's example faces without the videos), for a ZCU104.
+# Codebook memories are on chip, so the leaf storage is BRAM or URAM here.  The distilled set
+# brings its own augmented copies, so a small oversampling amount is enough.
 name: ert-codebooks
 kind: ert
 description: >
@@ -19,7 +21,7 @@ train:
   tree_depth: [3, 4]
   num_trees_per_cascade_level: [50, 100, 200]
   feature_pool_size: 200
-  oversampling_amount: 20
+  oversampling_amount: 2
   nu: 0.1
   lambda: 0.1
   num_test_splits: 20

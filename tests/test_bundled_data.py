@@ -43,7 +43,8 @@ def test_the_bundled_faces_are_the_shared_ones(shared_data):
 def test_a_bare_clone_explores_on_the_bundled_faces(monkeypatch, tmp_path):
     _bare(monkeypatch, tmp_path)
     assert datasets.default_faces_dir() == datasets.bundled_faces_dir()
-    assert default_data.videos_dir() is None and default_data.default_sets() is None
+    assert default_data.videos_dir() is None
+    assert default_data.default_sets(datasets.default_faces_dir()) is None
     faces = datasets.load_face_sets({"train": "default", "validation": "default"})
     assert (len(faces.train), faces.n_validation) == (18, 25)
     assert "bundled stills" in faces.description["train"]

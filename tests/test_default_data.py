@@ -41,7 +41,11 @@ def env(videos, dlib_model_path, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def short_sets(env):
-    return default_sets(recipe=SHORT, progress=False)
+    return _short()
+
+
+def _short():
+    return default_sets(datasets.default_faces_dir(), recipe=SHORT, progress=False)
 
 
 def _digest(folder):
@@ -67,12 +71,12 @@ def test_the_split_is_by_source_and_every_face_is_labelled(short_sets):
 
 
 def test_built_once_cached_and_the_same_bytes_again(short_sets, tmp_path, monkeypatch):
-    assert default_sets(recipe=SHORT, progress=False).folder == short_sets.folder
+    assert _short().folder == short_sets.folder
     monkeypatch.setattr(default_data, "_build", lambda *a, **k: pytest.fail("rebuilt"))
-    default_sets(recipe=SHORT, progress=False)
+    _short()
     monkeypatch.undo()
     monkeypatch.setenv("HWCODESIGN_CACHE", str(tmp_path / "elsewhere"))
-    other = default_sets(recipe=SHORT, progress=False)
+    other = _short()
     assert other.folder.name == short_sets.folder.name != ""
     assert other.folder.parent == tmp_path / "elsewhere"
     assert _digest(other.folder) == _digest(short_sets.folder)
@@ -99,4 +103,4 @@ def test_explore_data_default_is_the_distilled_set(short_sets, monkeypatch):
                                     progress=False)
     assert faces.train_xmls == list(short_sets.train)
     assert faces.n_validation == sum(len(load_imglab(x)) for x in short_sets.validation)
-    assert "distilled from video and stills" in faces.description["validation"]
+    assert "held-out faces labelled by dlib-68" in faces.description["validation"]

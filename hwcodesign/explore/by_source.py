@@ -36,22 +36,20 @@ def source_of(record: dict) -> str:
     return "trained" if model in (None, "none") else str(model)
 
 
-def best_by_source(records: list[dict], space: SearchSpace) -> dict[str, dict]:
-    """Per model source, its trial within budgets with the lowest first objective."""
-    from .report import _key, feasible
-
+def best_by_source(pool: list[dict], rank) -> dict[str, dict]:
+    """Per model source, the trial of ``pool`` (trials within budgets) that ``rank`` (a sort
+    key: the report's order of "best") puts first."""
     best: dict[str, dict] = {}
-    for r in feasible(records):
+    for r in pool:
         s = source_of(r)
-        if s not in best or (_key(r, space), r["number"]) < (_key(best[s], space),
-                                                            best[s]["number"]):
+        if s not in best or rank(r) < rank(best[s]):
             best[s] = r
     return best
 
 
-def source_lines(records: list[dict], space: SearchSpace) -> list[str]:
+def source_lines(pool: list[dict], rank, space: SearchSpace) -> list[str]:
     """Markdown: a table of the best trial of each model source on the objectives' axes."""
-    best = best_by_source(records, space)
+    best = best_by_source(pool, rank)
     if len(best) < 2 and not any(s != "trained" for s in best):
         return []
     axes = list(space.objectives)
@@ -64,13 +62,14 @@ def source_lines(records: list[dict], space: SearchSpace) -> list[str]:
     return lines
 
 
-def closing_lines(records: list[dict], space: SearchSpace, data: dict | None) -> list[str]:
-    """What ``explore`` prints at the end: the data, the best of each model source."""
+def closing_lines(pool: list[dict], rank, space: SearchSpace, data: dict | None) -> list[str]:
+    """What ``explore`` prints at the end: the data, the best of each model source (``pool``
+    and ``rank`` as :func:`best_by_source`)."""
     lines = []
     if data:
         lines.append(f"data: train {data['description']['train']}; validation "
                      f"{data['description']['validation']}")
-    for s, r in sorted(best_by_source(records, space).items()):
+    for s, r in sorted(best_by_source(pool, rank).items()):
         what = "trained from scratch" if s == "trained" else f"cut of {s}"
         lines.append(f"best {what} within budgets: trial {r['number']} ({describe(r['params'])}"
                      "): " + ", ".join(f"{a} {r['metrics'].get(a, float('nan')):.4g}"

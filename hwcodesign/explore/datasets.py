@@ -64,7 +64,7 @@ def resolve_xmls(value: str, role: str, *, progress: bool = True) -> tuple[list[
     if value == "default":
         from .default_data import default_sets
 
-        sets = default_sets(progress=progress)
+        sets = default_sets(default_faces_dir(), progress=progress)
         if sets is not None:
             xmls = sets.train if role == "train" else sets.validation
             return list(xmls), _distilled_text(sets.manifest, role, sets.folder.name)

@@ -86,19 +86,18 @@ def videos_dir() -> Path | None:
     return None
 
 
-def default_sets(*, recipe: dict | None = None, progress: bool = True) -> DefaultSets | None:
+def default_sets(stills_dir: Path, *, recipe: dict | None = None,
+                 progress: bool = True) -> DefaultSets | None:
     """The distilled default data, built and cached on first use; None when the videos or the
-    teacher are missing.  ``recipe`` overrides :data:`RECIPE` (tests use short ones: a
-    ``limits`` mapping of VideoOptions per kind, e.g. ``{"video": {"max_frames": 12}}``, and
-    ``dlib_stills``, the names of the faces folder's images to use)."""
-    from .datasets import bundled_faces_dir, default_faces_dir
-
+    teacher are missing.  ``stills_dir``: dlib's example faces (their images are training
+    stills).  ``recipe`` overrides :data:`RECIPE` (tests use short ones: a ``limits`` mapping
+    of VideoOptions per kind, e.g. ``{"video": {"max_frames": 12}}``, and ``dlib_stills``, the
+    names of the faces folder's images to use)."""
     recipe = RECIPE if recipe is None else recipe
     vids = videos_dir()
     teacher = _teacher_path(recipe["teacher"])
     if vids is None or teacher is None:
         return None
-    stills_dir = default_faces_dir() if _has_faces(default_faces_dir()) else bundled_faces_dir()
     sources = _sources(recipe, vids, stills_dir)
     key = _key(recipe, teacher, sources)
     folder = cache_root() / f"distilled-{key[:16]}"
@@ -107,10 +106,6 @@ def default_sets(*, recipe: dict | None = None, progress: bool = True) -> Defaul
     manifest = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))
     return DefaultSets(folder, tuple(folder / n for n in TRAIN_XMLS),
                        tuple(folder / n for n in VALIDATION_XMLS), manifest)
-
-
-def _has_faces(folder: Path) -> bool:
-    return (folder / "training_with_face_landmarks.xml").is_file()
 
 
 def _teacher_path(name: str) -> Path | None:

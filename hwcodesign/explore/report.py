@@ -59,6 +59,11 @@ def trial_records(study) -> list[dict]:
     return out
 
 
+def rank(space: SearchSpace):
+    """The order of "best" as a sort key of a record (lower first)."""
+    return lambda r: (_key(r, space), r["number"])
+
+
 def _key(record: dict, space: SearchSpace) -> list[float]:
     """Objective values, all as 'smaller is better'."""
     return [(1 if d == "minimize" else -1) * float(record["metrics"][o])
@@ -298,7 +303,7 @@ def markdown_report(records: list[dict], space: SearchSpace, study_name: str,
                   "--out PROJECT`"]
     except ConfigError:
         pass
-    by_source = source_lines(records, space)
+    by_source = source_lines(feasible(records), lambda r: (_key(r, space), r["number"]), space)
     if by_source:
         lines += ["", "## Trained from scratch and cuts of a pretrained model (best within "
                   "budgets)", ""] + by_source

@@ -74,8 +74,9 @@ def explore(space: SearchSpace | None, out_dir: str | os.PathLike, *,
     results = write_results(study, space, out)
     if space.kind == "ert":
         from .by_source import closing_lines, read_data_note
-        from .report import trial_records
+        from .report import feasible, rank, trial_records
 
-        for line in closing_lines(trial_records(study), space, read_data_note(out)):
+        for line in closing_lines(feasible(trial_records(study)), rank(space), space,
+                                  read_data_note(out)):
             print(line)
     return ExploreResult(study.study_name, url, results, counts, codes)

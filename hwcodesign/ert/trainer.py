@@ -21,11 +21,12 @@ The algorithm, with dlib's options and defaults (:class:`TrainOptions`):
    then added to those samples' current shapes.
 
 The split search adds, per node and candidate, the residuals of the node's samples that go left,
-sample by sample in increasing sample order as dlib does (compiled in ``_train.c`` with the
-project's own threads taking small units of work, so a busy core slows it by its share only; a
-numpy twin adds in the same order).  No BLAS product is in the loop: the model does not depend
-on BLAS's thread scheduling or on the thread count.  Pixel values are uint8, never float copies
-of images.
+sample by sample in increasing sample order as dlib does.  A whole tree is grown in one call of
+the compiled helper ``_train`` (``_train.c``: its own threads take small units of work from a
+counter and sleep between passes, so a busy core slows it by its share only); the numpy twin
+grows it level by level with the same sums and scores, bit for bit.  No BLAS product is in the
+loop: the model depends neither on BLAS's thread scheduling nor on the thread count.  Pixel
+values are uint8, never float copies of images.
 """
 
 from __future__ import annotations

@@ -203,3 +203,42 @@ def test_the_report_places_the_best_trained_model_and_the_best_cut(tmp_path):
     assert table[0].startswith("| models | best trial | how | " + " | ".join(space.objectives))
     assert table[1].startswith("| dlib-68 | 2 | dlib-68 2x5 | 0.12 | 0.3 | 30")
     assert table[2].startswith("| trained | 1 | trained 3x500 depth 2 | 0.15 | 0.5 | 12")
+
+
+def test_an_exported_trial_records_the_studys_latency_and_mac_budgets(tmp_path, dlib_faces,
+                                                                       capsys):
+    """"the exported project records the study's latency and MAC budgets, which ``verify``
+    then checks unless given others"."""
+    import subprocess
+    import sys
+
+    space = tmp_path / "s.yaml"
+    space.write_text(yaml.safe_dump({
+        "name": "b", "kind": "ert", "target": "zcu104", "trials": 1, "sampler": "random",
+        "seed": 1,
+        "data": {"train": str(dlib_faces / "training_with_face_landmarks.xml"),
+                 "validation": str(dlib_faces / "testing_with_face_landmarks.xml")},
+        "budgets": ["latency_ms <= 5.0", "macs <= 1000000", "bram18 <= target"],
+        "train": {"cascade_depth": 1, "tree_depth": 2, "num_trees_per_cascade_level": 3,
+                  "feature_pool_size": 20, "oversampling_amount": 2, "num_test_splits": 2},
+        "hls": {"trees_in_parallel": 1, "leaf_storage": "bram"}}))
+    out, proj = tmp_path / "out", tmp_path / "proj"
+    run = subprocess.run([sys.executable, "-m", "hwcodesign", "explore", "--quiet", "--space",
+                          str(space), "--out", str(out), "--workers", "1"],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0 and "1 completed" in run.stdout, run.stderr
+    assert main(["export", "--from-study", str(out), "--trial", "best",
+                 "--out", str(proj)]) == 0
+    config_path = proj / "hwcodesign.yaml"
+    config = yaml.safe_load(config_path.read_text())
+    assert config["budgets"] == {"latency_ms": 5.0, "macs": 1_000_000}
+    capsys.readouterr()
+    assert main(["verify", str(proj)]) == 0
+    text = capsys.readouterr().out
+    assert "budget 5 ms" in text and "budget 1,000,000" in text
+    macs = int(re.search(r"PASS  MACs +([\d,]+) per face", text).group(1).replace(",", ""))
+    config["budgets"]["macs"] = macs - 1                 # the recorded budget is checked
+    config_path.write_text(yaml.safe_dump(config, sort_keys=False))
+    assert main(["verify", str(proj)]) == 1
+    assert re.search(r"FAIL  MACs +[\d,]+ per face, budget", capsys.readouterr().out)
+    assert main(["verify", str(proj), "--mac-budget", str(macs)]) == 0   # unless given another

@@ -191,3 +191,36 @@ def test_model_load_time_counts_the_emitted_model_image(tmp_path, design, spec):
     assert est.load["words"] == len(words) and est.load["bytes"] == 8 * len(words)
     assert est.load["cycles"] == max(len(words), math.ceil(8 * len(words) / b)) + \
         loops * (lat + 1)
+
+
+@pytest.mark.parametrize("dims,port_bits,words", [
+    (DLIB68, 128, 17), (ModelDims(5, [(10, 3, 20)]), 64, 3)], ids=["dlib68-128", "small-64"])
+def test_the_ports_are_section_2s(dims, port_bits, words):
+    """``image`` (gmem0, 8 bits, 32 reads outstanding), ``landmarks`` (gmem0, 32 bits),
+    ``model`` (gmem1, 64 bits, bursts of 64), ``leaves`` (gmem2, ``ddr_port_bits``, bursts of
+    next-pow2(W), 16 rows in flight), the scalars on s_axilite."""
+    e = estimate(dims, None, {"leaf_storage": "ddr", "ddr_port_bits": port_bits}, "zcu104")
+    assert e.structure.capacity["WORDS_PER_ROW"] == words
+    ports = {p.name: p for p in e.structure.ports}
+    m_axi = {n: (p.bundle, p.bits, p.burst, p.outstanding) for n, p in ports.items()
+             if p.interface == "m_axi"}
+    assert m_axi == {"image": ("gmem0", 8, 2, 32), "landmarks": ("gmem0", 32, None, None),
+                     "model": ("gmem1", 64, 64, None),
+                     "leaves": ("gmem2", port_bits, 1 << (words - 1).bit_length(), 16)}
+    assert all(p.interface == "s_axilite" and p.bundle == "control"
+               for n, p in ports.items() if n not in m_axi)
+
+
+@pytest.mark.parametrize("dims,port_bits,trees,words", [
+    (DLIB68, 128, 500, 17), (ModelDims(5, [(10, 3, 20)]), 64, 10, 3)],
+    ids=["dlib68-128", "small-64"])
+def test_ddr_leaves_take_section_3s_cycles(dims, port_bits, trees, words):
+    """leaves, ddr: T·r + lat + 2·READ + 2·ADD + 3, r = max(W, ceil((lat + W) / 16),
+    ceil(W · port bytes / B)); a small model's rows are latency-bound (r = 5 > W = 3)."""
+    e = estimate(dims, None, {"leaf_storage": "ddr", "ddr_port_bits": port_bits}, "zcu104")
+    lat, b = 75, 32.0
+    r = max(words, math.ceil((lat + words) / 16), math.ceil(words * port_bits / 8 / b))
+    for cascade in e.per_cascade:
+        assert cascade["ddr_transfer"] == trees * r
+        assert cascade["leaves"] == trees * r + lat + 2 * 1 + 2 * 1 + 3
+    assert e.structure.loop("FETCH").ii == words    # "FETCH at II W"; r adds the row limit

@@ -242,3 +242,27 @@ def test_an_exported_trial_records_the_studys_latency_and_mac_budgets(tmp_path, 
     assert main(["verify", str(proj)]) == 1
     assert re.search(r"FAIL  MACs +[\d,]+ per face, budget", capsys.readouterr().out)
     assert main(["verify", str(proj), "--mac-budget", str(macs)]) == 0   # unless given another
+
+
+def test_the_ert_onnx_graph_walks_the_trees_with_gathers_batched_over_faces(tmp_path):
+    """"The ERT ONNX graph walks the trees with gathers, batched over faces": gathers and no
+    control flow per face or node, a symbolic face count, and a batch equal to its faces run
+    one at a time."""
+    onnx = pytest.importorskip("onnx")
+    ort = pytest.importorskip("onnxruntime")
+    from hwcodesign.emit.onnx_ert import export_ert_onnx
+    from hwcodesign.ert import random_model
+
+    model = random_model(2, n_landmarks=5, n_cascades=2, n_trees=6, depth=3, pool_size=20)
+    path = export_ert_onnx(model, tmp_path / "m.onnx")
+    graph = onnx.load(str(path)).graph
+    ops = {n.op_type for n in graph.node}
+    assert {"Gather", "GatherElements"} <= ops and not ops & {"Loop", "If"}
+    (boxes,) = [i for i in graph.input if i.name == "boxes"]
+    assert boxes.type.tensor_type.shape.dim[0].dim_param        # any number of faces
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    image = np.random.default_rng(3).integers(0, 256, (60, 80), dtype=np.uint8)
+    many = np.array([[5, 5, 50, 50], [20, 10, 70, 55], [-10, -5, 30, 40]], np.int64)
+    batch = session.run(None, {"image": image, "boxes": many})[0]
+    one = [session.run(None, {"image": image, "boxes": b[None]})[0][0] for b in many]
+    np.testing.assert_array_equal(batch, np.stack(one))

@@ -190,13 +190,19 @@ def test_real_5_point_model_on_shared_faces(tmp_path, dlib_model_path, dlib_face
     assert result.n_faces >= 3
     # the C-callable build (used by the benchmark and the DSM runner) computes the same, and
     # counts the same operations
-    lib = csim.KernelLibrary(tmp_path / "dlib5")
+    lib = csim.KernelLibrary(tmp_path / "dlib5", count_operations=True)
     lib.counters()
     assert np.array_equal(lib.predict_many(faces), result.expected)
     counters = Counters()
     emulate(fixed, faces, counters=counters)
     counted = lib.counters()
     assert {k: counted[k] for k in counters.total()} == counters.total()
+    # the speed build (the default) computes the same without the counters, and says so
+    fast = csim.KernelLibrary(tmp_path / "dlib5")
+    assert fast.path != lib.path
+    assert np.array_equal(fast.predict_many(faces), result.expected)
+    with pytest.raises(VerifyError, match="without the operation counters"):
+        fast.counters()
 
 
 # ---------------------------------------------------------------------------------------------

@@ -1,5 +1,5 @@
-// ert_ops.h -- arithmetic at a declared width, model-image fields and a stream for the
-// hwcodesign ERT kernel (copied into firmware/ unchanged).
+// ert_ops.h -- arithmetic at a declared width, model-image fields, and a stream and a cache
+// hint for C++ builds, of the hwcodesign ERT kernel (copied into firmware/ unchanged).
 //
 // hwc::at<T> computes one step of the fixed-point spec and returns it as T.  The exporter
 // declares every intermediate type T wide enough for the exact value of its step
@@ -14,6 +14,7 @@
 #ifndef HWCODESIGN_ERT_OPS_H_
 #define HWCODESIGN_ERT_OPS_H_
 
+#include <cstddef>
 #include <cstdint>
 
 #include "fixed_point.h"
@@ -26,25 +27,66 @@
 #endif
 
 #ifndef HWC_HAVE_HLS_STREAM
-#include <deque>
 namespace hls {
 // A FIFO with hls::stream's read/write, for C++ builds without the Vitis HLS headers (the
-// synthesis and Vitis C simulation always use the real one).
+// synthesis and Vitis C simulation always use the real one).  A C++ run of a DATAFLOW region
+// writes a stream whole before reading it, so the FIFO is an array read from the front,
+// emptied once read out.  Its array passes from one stream of T to the next (a stream lives
+// for one call), so that a run allocates it once.  The stream's own state is handed to no call
+// and growing cannot throw (running out of memory ends the run), so that the compiler keeps
+// the state in registers while a loop writes or reads, with no unwinding path to serve.
 template <typename T>
 class stream {
   public:
-    stream() = default;
-    explicit stream(const char *) {}
-    void write(const T &v) { q_.push_back(v); }
+    stream() : data_(spare().data), capacity_(spare().capacity) { spare() = Block(); }
+    explicit stream(const char *) : stream() {}
+    ~stream() {
+        Block &kept = spare();
+        if (kept.capacity < capacity_) {
+            delete[] kept.data;
+            kept.data = data_;
+            kept.capacity = capacity_;
+        } else {
+            delete[] data_;
+        }
+    }
+    stream(const stream &) = delete;
+    stream &operator=(const stream &) = delete;
+    void write(const T &v) {
+        if (tail_ == capacity_) {
+            data_ = grow(data_, tail_, 2 * capacity_ + 256);
+            capacity_ = 2 * capacity_ + 256;
+        }
+        data_[tail_++] = v;
+    }
     T read() {
-        const T v = q_.front();
-        q_.pop_front();
+        const T v = data_[head_];
+        if (++head_ == tail_) head_ = tail_ = 0;
         return v;
     }
-    bool empty() const { return q_.empty(); }
+    bool empty() const { return head_ == tail_; }
 
   private:
-    std::deque<T> q_;
+    struct Block {
+        T *data = nullptr;
+        std::size_t capacity = 0;
+    };
+    struct Spare : Block {  // a thread's idle array of T
+        ~Spare() { delete[] this->data; }
+    };
+    static Block &spare() {
+        static thread_local Spare kept;
+        return kept;
+    }
+    // data (n elements) moved to a new array of capacity elements
+    static T *grow(T *data, std::size_t n, std::size_t capacity) noexcept {
+        T *bigger = new T[capacity];
+        for (std::size_t i = 0; i < n; ++i) bigger[i] = data[i];
+        delete[] data;
+        return bigger;
+    }
+    T *data_;
+    std::size_t capacity_, head_ = 0, tail_ = 0;  // elements of data_, next to read, written
 };
 }  // namespace hls
 #endif
@@ -158,6 +200,30 @@ inline T first_s(const uint64_t *w, int bits) {
     int off = 0;
     return take_s<T>(w, off, bits);
 }
+
+#ifndef __SYNTHESIS__
+// GCC takes a function that only prefetches for one without effects and drops its calls: the
+// prefetching functions are inlined into their callers first.
+#if defined(__GNUC__)
+#define HWC_PREFETCHER inline __attribute__((always_inline))
+#else
+#define HWC_PREFETCHER inline
+#endif
+
+// C++ builds only (synthesis never sees it): ask the CPU's cache for the n bytes at p, which a
+// kernel loop will read soon (a hint: no effect on any result).
+HWC_PREFETCHER void prefetch(const void *p, std::size_t n) {
+#if defined(__GNUC__)
+    const std::size_t line = 64;
+    const char *end = static_cast<const char *>(p) + n;
+    for (const char *a = static_cast<const char *>(p); a < end; a += line) __builtin_prefetch(a);
+    if (n) __builtin_prefetch(end - 1);
+#else
+    static_cast<void>(p);
+    static_cast<void>(n);
+#endif
+}
+#endif
 
 // Bytes of an index of n items, packed: ceil(ceil(log2 n) / 8), at least 1 (the operation
 // counters' byte counts, hwcodesign.bitwidth.index_byte_count).

@@ -37,7 +37,8 @@ KERNEL_NAMES = frozenset("""
     leaf_rows free_leaf_rows HUGE_PAGE hwc_predict hwc_load hwc_set_leaves hwc_n_landmarks
     hwc_counters cascade_entry_t mean_t fq_pair_t pool_t split_t leaf_word_t dl_code_t
     leaf_beat_t read_file le to_device N_VALUES LAYOUT_ID COMMAND_PREDICT COMMAND_LOAD
-    MODEL_NAME xrt xrt_stub hwc at
+    MODEL_NAME xrt xrt_stub hwc at prefetch_row PREFETCH_TREES HWC_COUNT HWC_OPERATION_COUNTERS
+    HWC_PREFETCHER HWC_HAVE_HLS_STREAM
 """.split())
 MARKER_TEXT = ("This folder was written by hwcodesign.emit.export_hls; a new export to the same "
                "path replaces it.\n")

@@ -7,10 +7,12 @@ Also a C-callable build of the kernel (a shared library with a tiny driver,
 
 The compiler is ``$CXX`` or ``g++``; the flags are ``-std=c++14 -O2 -Wall -Wextra -Werror``
 plus ``-Wno-unknown-pragmas`` (g++ does not know ``#pragma HLS``, and GCC before 13 cannot
-silence that from inside the source).  A project exported with ``ap_types=True`` needs
-``ap_int.h``: :func:`find_ap_types` looks for it (``$HWCODESIGN_AP_TYPES``, hls4ml's
-``templates/vivado/ap_types``, ``$XILINX_HLS/include``), and it is added with ``-isystem`` so that
-its own warnings do not fail the build.
+silence that from inside the source).  The testbench is compiled with the kernel's operation
+counters (:data:`COUNTERS_FLAG`, as ``build.tcl`` compiles it for Vitis HLS), the C-callable
+build without them unless asked (they cost a third of its time).  A project exported with
+``ap_types=True`` needs ``ap_int.h``: :func:`find_ap_types` looks for it
+(``$HWCODESIGN_AP_TYPES``, hls4ml's ``templates/vivado/ap_types``, ``$XILINX_HLS/include``),
+and it is added with ``-isystem`` so that its own warnings do not fail the build.
 """
 
 from __future__ import annotations
@@ -30,6 +32,9 @@ import numpy as np
 from ..errors import ExportError, VerifyError
 
 BASE_FLAGS = ("-std=c++14", "-O2", "-Wall", "-Wextra", "-Werror", "-Wno-unknown-pragmas")
+#: compiles the kernel's operation counters (C simulation only): the testbench is built with it,
+#: the C driver's speed build is not
+COUNTERS_FLAG = "-DHWC_OPERATION_COUNTERS"
 BUILD_DIR = "gpp_build"
 
 
@@ -146,11 +151,12 @@ def _compile(sources, output: Path, flags: list[str], what: str) -> Path:
 def compile_testbench(project_dir, *, ap_types_include=None, extra_flags=(),
                       build_dir=None) -> Path:
     """Compile ``firmware/<name>.cpp`` with ``tb/<name>_tb.cpp`` into ``<build_dir>/<name>_tb``
-    (default ``<project>/gpp_build``) and return the binary's path.  Rebuilds only when a
+    (default ``<project>/gpp_build``) and return the binary's path; the kernel counts its
+    operations (:data:`COUNTERS_FLAG`: the testbench prints them).  Rebuilds only when a
     source or the command changed.  VerifyError when g++ is missing or the build fails."""
     root, config = _project(project_dir)
     name = config["identifier"]
-    flags = [*BASE_FLAGS, *_include_flags(config, ap_types_include), *extra_flags]
+    flags = [*BASE_FLAGS, COUNTERS_FLAG, *_include_flags(config, ap_types_include), *extra_flags]
     sources = [root / "firmware" / f"{name}.cpp", root / "tb" / f"{name}_tb.cpp"]
     out = Path(build_dir) if build_dir else root / BUILD_DIR
     return _compile(sources, out / f"{name}_tb", flags, f"testbench of {root}")
@@ -266,10 +272,12 @@ def run_testbench(project_dir, *, binary=None, timeout_s: float = 600.0, **compi
 
 
 def build_library(project_dir, *, build_dir=None, opt_flags=("-O2",), ap_types_include=None,
-                  extra_flags=()) -> Path:
+                  extra_flags=(), count_operations: bool = False) -> Path:
     """Compile the kernel and the C driver (``hwc_load``, ``hwc_predict``, ...) into
-    ``lib<name>.so`` (in ``build_dir``, default ``<project>/gpp_build``) and return its path.
-    ``opt_flags`` replace ``-O2`` (e.g. ``("-O3", "-march=native")``)."""
+    ``lib<name>_<flags hash>.so`` (in ``build_dir``, default ``<project>/gpp_build``) and return
+    its path.  ``opt_flags`` replace ``-O2`` (e.g. ``("-O3", "-march=native")``);
+    ``count_operations`` compiles the kernel's operation counters in (:data:`COUNTERS_FLAG`;
+    the speed build, the default, has none)."""
     from ..emit.hls_ert import c_driver
 
     root, config = _project(project_dir)
@@ -284,6 +292,7 @@ def build_library(project_dir, *, build_dir=None, opt_flags=("-O2",), ap_types_i
         driver.write_text(text)
     flags = [f for f in BASE_FLAGS if f != "-O2"] + list(opt_flags) + [
         "-fPIC", "-shared", "-I", str(root / "firmware"),
+        *([COUNTERS_FLAG] if count_operations else []),
         *_include_flags(config, ap_types_include), *extra_flags]
     tag = hashlib.sha256(" ".join(flags).encode()).hexdigest()[:8]
     return _compile([root / "firmware" / f"{name}.cpp", driver], out / f"lib{name}_{tag}.so",
@@ -293,7 +302,10 @@ def build_library(project_dir, *, build_dir=None, opt_flags=("-O2",), ap_types_i
 class KernelLibrary:
     """The compiled kernel of an export, callable from Python (see :func:`build_library`): the
     model image of ``tb_data/`` (and the leaf rows of leaf_storage 'ddr') is loaded into it
-    once (COMMAND_LOAD), then :meth:`predict` and :meth:`predict_many` run faces."""
+    once (COMMAND_LOAD), then :meth:`predict` and :meth:`predict_many` run faces.
+
+    The default build is the speed build, without the operation counters; pass
+    ``count_operations=True`` (a build of its own) to read them with :meth:`counters`."""
 
     def __init__(self, project_dir, library=None, **build_args):
         self.root, config = _project(project_dir)
@@ -336,11 +348,14 @@ class KernelLibrary:
 
     def counters(self) -> dict:
         """The kernel's operation counters since the last call (then reset), by the emulator's
-        keys."""
+        keys.  VerifyError for a library built without them (the default speed build)."""
         from .ert_emulator import CODEBOOK_KEYS, COUNTER_KEYS
 
         values = np.zeros(14, np.uint64)
-        self._lib.hwc_counters(values.ctypes.data)
+        if self._lib.hwc_counters(values.ctypes.data) < 0:
+            raise VerifyError(f"{self.path.name} was built without the operation counters (the "
+                              "speed build): use KernelLibrary(project, count_operations=True) "
+                              "to count")
         keys = COUNTER_KEYS + CODEBOOK_KEYS + ("output_macs",)
         return {k: int(v) for k, v in zip(keys, values)}
 

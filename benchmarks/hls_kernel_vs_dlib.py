@@ -4,12 +4,18 @@ dlib.shape_predictor in the same run; and the throughput of the numpy bit-exact 
 The kernel is the 68-point dlib model quantized with the default QuantSpec, exported with
 export_hls (leaves behind the DDR port, as a 68-point model must be on an FPGA: its 32 MB of
 leaves do not fit on chip; --bram also times the on-chip-ROM variant, whose 100 MB data header
-takes g++ about a minute) and compiled with -O2 into a shared library (verify.csim); the faces
-are the 43 of the shared dlib face set (train + test XML), one kernel call per face, as dlib.
+takes g++ about a minute) and compiled with -O2 into a shared library (verify.csim's speed
+build: no operation counters); the faces are the 43 of the shared dlib face set (train + test
+XML), one kernel call per face, as dlib.
 Goals: kernel <= 0.25 x dlib per face; emulator >= 300 faces/s on the 68-point model and
 >= 5000 faces/s on random_model(68 landmarks, 10 cascades, 100 trees, depth 4, pool 400).
 
     python benchmarks/hls_kernel_vs_dlib.py [--repeats 20] [--trees-in-parallel 1 8] [--native]
+        [--clock wall|cpu]
+
+--clock cpu times by this thread's CPU time instead of the wall clock (both the kernel and
+dlib run in this one thread): on a machine shared with other work, the time the thread waits
+for a core then counts for neither.
 
 --native adds -O2 -march=native and -O3 -march=native builds (with 512-bit vectors on x86-64).
 The peer is the installed dlib (the dlib-bin wheel, built by its packager for any CPU of its
@@ -27,10 +33,11 @@ from importlib import metadata
 from pathlib import Path
 
 import numpy as np
-from _common import best_of, require_dlib, shared_images
+from _common import require_dlib, shared_images
 from threadpoolctl import threadpool_info, threadpool_limits
 
 from hwcodesign.emit import export_hls
+from hwcodesign.errors import VerifyError
 from hwcodesign.ert import load_dat
 from hwcodesign.ert.model import random_model
 from hwcodesign.quantize import QuantSpec, quantize_ert
@@ -44,6 +51,20 @@ DEFAULT_BUILD = ("ddr", 1, ("-O2",))  # what export hls writes and verify compil
 # otherwise prefers 256-bit ones even where AVX-512 is there)
 NATIVE_O3 = ("-O3", "-march=native") + (
     ("-mprefer-vector-width=512",) if platform.machine().lower() in ("x86_64", "amd64") else ())
+
+
+CLOCKS = {"wall": time.perf_counter, "cpu": time.thread_time}
+
+
+def best_of(fn, repeats: int, clock: str = "wall") -> float:
+    """Smallest time of ``repeats`` calls of ``fn`` (seconds) on ``clock`` (a CLOCKS key)."""
+    now = CLOCKS[clock]
+    best = float("inf")
+    for _ in range(repeats):
+        t = now()
+        fn()
+        best = min(best, now() - t)
+    return best
 
 
 def emulator_rate(fixed, items, batch: int, repeats: int) -> float:
@@ -97,6 +118,9 @@ def main() -> None:
     parser.add_argument("--emulator-batch", type=int, default=256)
     parser.add_argument("--blas-threads", type=int, default=1,
                         help="numpy BLAS threads for the emulator (threadpoolctl; default 1)")
+    parser.add_argument("--clock", choices=sorted(CLOCKS), default="wall",
+                        help="time the kernel and dlib by the wall clock (default) or by this "
+                        "thread's CPU time")
     args = parser.parse_args()
     dlib = require_dlib()
 
@@ -107,14 +131,15 @@ def main() -> None:
     rects = [(im, [dlib.rectangle(*map(int, b)) for b in boxes]) for im, boxes in items]
 
     def time_dlib() -> float:
-        return best_of(lambda: [sp(im, r) for im, rs in rects for r in rs], args.repeats) / n_faces
+        return best_of(lambda: [sp(im, r) for im, rs in rects for r in rs], args.repeats,
+                       args.clock) / n_faces
 
     model = load_dat(path)
     fixed = quantize_ert(model, QuantSpec())
     expected = emulate(fixed, items)
     print(f"model {args.model}: {model.n_landmarks} landmarks, {model.n_cascades} cascades x "
           f"{model.cascades[0].n_trees} trees of depth {model.cascades[0].depth}; "
-          f"{n_faces} shared faces; default QuantSpec")
+          f"{n_faces} shared faces; default QuantSpec; {args.clock} clock")
     t_dlib = time_dlib()
     peer = peer_name(dlib)
     print(f"peer: {peer}: {t_dlib * 1e6:9.1f} us/face")
@@ -130,9 +155,15 @@ def main() -> None:
                                      leaf_storage=storage, trees_in_parallel=factor,
                                      tb_faces=items, expected=expected)
                 for flags in flag_sets:
-                    lib = KernelLibrary(project, opt_flags=flags)
+                    try:
+                        lib = KernelLibrary(project, opt_flags=flags)
+                    except VerifyError as exc:  # a build g++ refuses is reported, not timed
+                        print(f"{build_label(storage, factor, flags):44s} does not compile: "
+                              f"{str(exc).splitlines()[-1][:100]}")
+                        continue
                     exact = np.array_equal(lib.predict_many(items), expected)
-                    t = best_of(lambda: lib.predict_many(items), args.repeats) / n_faces
+                    t = best_of(lambda: lib.predict_many(items), args.repeats,
+                                args.clock) / n_faces
                     results[(storage, factor, flags)] = (t, exact)
                     print(f"{build_label(storage, factor, flags):44s} {t * 1e6:9.1f} "
                           f"{t / t_dlib:7.3f}  {'yes' if exact else 'NO'}")
@@ -141,9 +172,12 @@ def main() -> None:
         print(f"(dlib re-timed at the end: {t_dlib2 * 1e6:.1f} us/face; the machine is noisy)")
     t_peer = min(t_dlib, t_dlib2)
     print(f"ratios against the peer's better timing ({t_peer * 1e6:.1f} us/face): {peer}")
-    t_default, _ = results[DEFAULT_BUILD]
-    print(f"default build ({build_label(*DEFAULT_BUILD)}): {t_default * 1e6:.1f} us/face = "
-          f"{t_default / t_peer:.3f} x dlib; {verdict(t_default / t_peer)}")
+    if DEFAULT_BUILD in results:
+        t_default, _ = results[DEFAULT_BUILD]
+        print(f"default build ({build_label(*DEFAULT_BUILD)}): {t_default * 1e6:.1f} us/face = "
+              f"{t_default / t_peer:.3f} x dlib; {verdict(t_default / t_peer)}")
+    if not results:
+        return
     best_key = min(results, key=lambda k: results[k][0])
     best_t, _ = results[best_key]
     print(f"fastest of the {len(results)} builds timed ({build_label(*best_key)}): "

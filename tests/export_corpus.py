@@ -3,16 +3,19 @@ files) and the SHA-256 of each of their files.
 
 ``test_export_identity.py`` guards against unintended changes of the generated files: it checks
 that the exporters still write, byte for byte, what the golden hashes in
-``data/export_hashes.json`` record.  Those were last written on purpose by commit ``d41cdfd``,
-which brought in the shared-datapath ERT kernel of issue 13 (run-time-loaded model memories,
-one datapath for every cascade, DDR leaf rows in bursts, the XRT host program), by running
-this module::
+``data/export_hashes.json`` record.  Those were last written on purpose by commit ``224e1f3``,
+which gave the ERT kernel's C++ build its speed back (operation counters only with
+``-DHWC_OPERATION_COUNTERS``, the ddr fetcher's leaf-row prefetch and a cheaper stream
+stand-in, all under ``#ifndef __SYNTHESIS__``), by running this module::
 
     python tests/export_corpus.py --write tests/data/export_hashes.json
 
-Before that they held what the exporters wrote at commit ``4c0c886`` (the issue-12
-restructuring changed no generated file).  Any other deliberate change of the generated files
-rewrites them the same way, once, in the commit that makes the change, saying so here.
+Before that, commit ``d41cdfd`` wrote them for the shared-datapath ERT kernel of issue 13
+(run-time-loaded model memories, one datapath for every cascade, DDR leaf rows in bursts, the
+XRT host program), and before it they held what the exporters wrote at commit ``4c0c886``
+(the issue-12 restructuring changed no generated file).  Any other deliberate change of the
+generated files rewrites them the same way, once, in the commit that makes the change, saying
+so here.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Generated artifacts are byte-identical to the golden corpus: a guard against unintended
 changes of the generated files (HLS projects, ONNX files).  ``export_corpus.py`` names the
 corpus, how the golden hashes are made and the commit that last changed them on purpose
-(``d41cdfd``, the shared-datapath ERT kernel of issue 13)."""
+(``224e1f3``, the ERT kernel's C++ speed build: counters on request, leaf-row prefetch)."""
 
 from __future__ import annotations
 

@@ -1,7 +1,9 @@
 """``hwcodesign dsm COMMAND``: driver-state monitoring (``run``: a video, a folder of frames or a
 camera through detection, landmarks and the state machine to JSON Lines, an annotated video and
 a report; ``bench``: frames per second and per-stage times against the deliverable's UPAT
-pipeline).  A study's trial (``--model STUDY_DIR --trial N|best``) is resolved here, through
+pipeline; ``synth``: synthetic clips with ground truth; ``eval``: a session's JSON Lines against
+ground truth; ``compare``: model variants on the same frames and boxes).  A study's trial
+(``--model STUDY_DIR --trial N|best``) is resolved here, through
 ``explore``, which the ``dsm`` stage does not import."""
 
 from __future__ import annotations
@@ -109,6 +111,7 @@ class Dsm(Command):
         sub = parser.add_subparsers(dest="dsm_command", required=True, metavar="COMMAND")
         _add_run(sub)
         _add_bench(sub)
+        _add_synth(sub)
 
 
 def _options(args):
@@ -233,4 +236,68 @@ def run_bench(args) -> int:
     print(format_table(rows))
     if args.json:
         atomic_write_text(args.json, json.dumps([r.to_dict() for r in rows], indent=1) + "\n")
+    return 0
+
+
+def _add_synth(sub) -> None:
+    p = sub.add_parser("synth", help="synthetic clips with exact blink/yawn ground truth")
+    p.add_argument("--faces", nargs="+", metavar="XML",
+                   help="imglab XMLs of 68-point faces (default: the bundled dlib faces)")
+    p.add_argument("--split", choices=("dev", "heldout", "all"), default="all",
+                   help="base-face split of the bundled faces (default all)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--duration", type=float, default=60.0, metavar="S",
+                   help="seconds per clip (default 60)")
+    p.add_argument("--fps", type=float, default=30.0, help="frame rate (default 30)")
+    p.add_argument("--profile", choices=("alert", "drowsy", "mixed"), default="alert")
+    p.add_argument("--seed", type=non_negative_int, default=0)
+    p.add_argument("--yawns", action="store_true",
+                   help="add yawns, with talking and smiles as negatives")
+    p.add_argument("--head-turns", action="store_true", help="add head-roll episodes")
+    p.add_argument("--nir", action="store_true", help="grey low-contrast night look")
+    p.add_argument("--size", default="480x360", metavar="WxH", help="frame size")
+    p.add_argument("--max-faces", type=_positive_int, metavar="N", help="use the first N faces")
+    p.add_argument("--no-realism-check", action="store_true",
+                   help="keep faces on which the float model does not see the closure")
+    p.set_defaults(func=run_synth)
+
+
+def _size(text: str) -> tuple[int, int]:
+    w, sep, h = text.lower().partition("x")
+    try:
+        return int(w), int(h)
+    except ValueError:
+        raise ConfigError(f"--size must be WIDTHxHEIGHT, got {text!r}") from None
+
+
+def run_synth(args) -> int:
+    """``hwcodesign dsm synth``: the realism check, then one clip per passing base face."""
+    from .._io import atomic_write_text
+    from ..dsm.synth import SynthOptions, load_base_faces, synthesize
+    from ..dsm.synth.realism import format_realism, realism_check
+
+    width, height = _size(args.size)
+    options = SynthOptions(args.duration, args.fps, args.profile, args.yawns, args.head_turns,
+                           args.nir, width, height).check()
+    faces = load_base_faces(args.faces, split=args.split)
+    if args.max_faces:
+        faces = faces[:args.max_faces]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if not args.no_realism_check:
+        results = realism_check(faces)
+        print(format_realism(results))
+        atomic_write_text(out / "realism.json",
+                          json.dumps([r.to_dict() for r in results], indent=1) + "\n")
+        keep = {r.face for r in results if r.passed}
+        dropped = [f.name for f in faces if f.name not in keep]
+        if dropped:
+            print(f"excluded (the float model does not see the closure): {', '.join(dropped)}")
+        faces = [f for f in faces if f.name in keep]
+        if not faces:
+            raise ConfigError("no base face passed the realism check")
+    entries = synthesize(faces, out, options, args.seed,
+                         progress=lambda e: print(f"  {e['name']}: {e['frames']} frames, "
+                                                  f"{e['events']}", flush=True))
+    print(f"{len(entries)} clip(s) -> {out}")
     return 0

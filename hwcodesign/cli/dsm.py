@@ -112,6 +112,7 @@ class Dsm(Command):
         _add_run(sub)
         _add_bench(sub)
         _add_synth(sub)
+        _add_eval(sub)
 
 
 def _options(args):
@@ -300,4 +301,30 @@ def run_synth(args) -> int:
                          progress=lambda e: print(f"  {e['name']}: {e['frames']} frames, "
                                                   f"{e['events']}", flush=True))
     print(f"{len(entries)} clip(s) -> {out}")
+    return 0
+
+
+def _add_eval(sub) -> None:
+    p = sub.add_parser("eval", help="a session's JSON Lines against ground truth")
+    p.add_argument("jsonl", metavar="PRED.jsonl", help="JSON Lines of hwcodesign dsm run")
+    p.add_argument("--truth", required=True, metavar="T.tag|T.json",
+                   help="an Eyeblink8-format .tag file or a synthetic clip's JSON sidecar")
+    p.add_argument("--fps", type=float,
+                   help="frame rate of a .tag file (default: its #fps line, else the "
+                        "session's)")
+    p.add_argument("--json", metavar="FILE", help="write the figures as JSON")
+    p.set_defaults(func=run_eval)
+
+
+def run_eval(args) -> int:
+    """``hwcodesign dsm eval``: blink P/R/F1 under both matching rules and the other figures."""
+    from .._io import atomic_write_text
+    from ..dsm.evaluate import evaluate_session, format_eval
+
+    if args.fps is not None and not args.fps > 0:
+        raise ConfigError(f"--fps must be a number > 0, got {args.fps!r}")
+    result = evaluate_session(args.jsonl, args.truth, fps=args.fps)
+    print(format_eval(result))
+    if args.json:
+        atomic_write_text(args.json, json.dumps(result, indent=1) + "\n")
     return 0

@@ -113,6 +113,7 @@ class Dsm(Command):
         _add_bench(sub)
         _add_synth(sub)
         _add_eval(sub)
+        _add_compare(sub)
 
 
 def _options(args):
@@ -327,4 +328,47 @@ def run_eval(args) -> int:
     print(format_eval(result))
     if args.json:
         atomic_write_text(args.json, json.dumps(result, indent=1) + "\n")
+    return 0
+
+
+def _add_compare(sub) -> None:
+    p = sub.add_parser("compare", help="model variants on the same frames from the same boxes")
+    p.add_argument("source", metavar="VIDEO|SYNTH_DIR",
+                   help="a video, or a folder written by hwcodesign dsm synth (with truth)")
+    p.add_argument("--variant", action="append", required=True,
+                   metavar="NAME=MODEL[:backend[:quant.yaml]]",
+                   help="a variant; the first is the reference that tracks (repeat)")
+    p.add_argument("--detector", choices=_DETECTORS, default="auto")
+    p.add_argument("--options", metavar="YAML", help="DSM thresholds (DSMOptions fields)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", default=[],
+                   help="one DSMOptions field (after --options)")
+    p.add_argument("--relative-threshold", type=float, metavar="R",
+                   help="eyes closed below R x each variant's calibrated open EAR (instead of "
+                        "the absolute ear_closed)")
+    p.add_argument("--max-frames", type=_positive_int, metavar="N",
+                   help="the first N frames of each clip")
+    p.add_argument("--out", metavar="DIR", help="write each variant's JSON Lines here")
+    p.add_argument("--json", metavar="FILE", help="write the rows as JSON")
+    p.add_argument("--work-dir", metavar="DIR", help="keep exported kernels / ONNX files here")
+    p.set_defaults(func=run_compare)
+
+
+def run_compare(args) -> int:
+    """``hwcodesign dsm compare``: one row per variant (FPGA figures are estimates)."""
+    from ..dsm.compare import compare, format_table, load_clips, parse_variant, write_rows
+
+    if args.relative_threshold is not None and not 0 < args.relative_threshold < 1:
+        raise ConfigError(f"--relative-threshold must be in (0, 1), got "
+                          f"{args.relative_threshold!r}")
+    clips = load_clips(args.source)
+    variants = [parse_variant(v) for v in args.variant]
+    results = compare(clips, variants, _options(args), detector=args.detector,
+                      max_frames=args.max_frames, work_dir=args.work_dir,
+                      relative_threshold=args.relative_threshold, out_dir=args.out,
+                      progress=lambda m: print(f"  {m}", flush=True))
+    rows = [r.row() for r in results]
+    print(format_table(rows))
+    print("FPGA figures are estimates of the cost model (hwcodesign.cost), not measurements.")
+    if args.json:
+        write_rows(args.json, rows)
     return 0

@@ -244,19 +244,19 @@ def _batch_predict(backend):
     return None
 
 
-def predict_variant(track: SharedTrack, backend) -> tuple[list, list]:
+def predict_variant(track: SharedTrack, backend, timed: int = TIMED_CALLS) -> tuple[list, list]:
     """Landmarks of every frame in the shared boxes (None without a face), and the ms of a
-    single-face call on each of the first :data:`TIMED_CALLS` faces (0 elsewhere).  Float
+    single-face call on each of the first ``timed`` faces (0 elsewhere).  Float
     and fixed backends predict the rest in batches (the same numbers, faster)."""
     marks = [None] * len(track.grays)
     times = [0.0] * len(track.grays)
     faces = [i for i, b in enumerate(track.boxes) if b is not None]
     clock = time.perf_counter
-    for i in faces[:TIMED_CALLS]:
+    for i in faces[:timed]:
         t0 = clock()
         marks[i] = np.asarray(backend.predict(track.grays[i], track.boxes[i]), np.float64)
         times[i] = (clock() - t0) * 1e3
-    rest = faces[TIMED_CALLS:]
+    rest = faces[timed:]
     batch = _batch_predict(backend)
     if batch is None:
         for i in rest:

@@ -147,10 +147,22 @@ def ert_cost_metrics(fixed, design, target, counters=None) -> tuple[dict, object
     return metrics, est
 
 
-class ERTEvaluator:
-    """Evaluates ERT configurations of a space; the faces are loaded once."""
+def uses_dsm_metrics(space: SearchSpace) -> bool:
+    """Whether an objective or a budget of ``space`` is a driver-state figure (then every
+    trial measures them on the synthetic split)."""
+    from ..dsm.split import METRICS as DSM_METRICS
 
-    def __init__(self, space: SearchSpace, num_threads: int = 1, faces=None):
+    names = set(space.objectives) | {b.metric for b in space.budgets}
+    return bool(names & set(DSM_METRICS))
+
+
+class ERTEvaluator:
+    """Evaluates ERT configurations of a space; the faces are loaded once, and the synthetic
+    DSM split (:mod:`hwcodesign.dsm.split`, built once and cached) when the space asks for a
+    DSM figure (``dsm_recipe`` overrides its recipe)."""
+
+    def __init__(self, space: SearchSpace, num_threads: int = 1, faces=None,
+                 dsm_recipe: dict | None = None):
         from ..cost import load_target
         from .datasets import load_face_sets
 
@@ -163,6 +175,18 @@ class ERTEvaluator:
         self.faces = faces if faces is not None else load_face_sets(space.data)
         self._models: dict = {}   # recent float models by their options (insertion order)
         self._loaded: dict = {}   # pretrained models by name
+        self._dsm_recipe = dsm_recipe
+        self._dsm_split = None
+        self.dsm = uses_dsm_metrics(space)
+
+    def dsm_split(self):
+        """The synthetic DSM split, loaded on first use (built into the cache if needed)."""
+        if self._dsm_split is None:
+            from ..dsm.split import load_split
+            from .default_data import cache_root
+
+            self._dsm_split = load_split(cache_root(), self._dsm_recipe)
+        return self._dsm_split
 
     def train(self, config: dict, clock: _Clock | None = None):
         """The trial's float model: trained on the training faces, or a cut of a pretrained
@@ -206,6 +230,8 @@ class ERTEvaluator:
                    "nme_fixed": mean_nme(to_pixels(out, fixed.spec.out_frac), self.faces.truth)}
         cost, est = clock.run("estimate", ert_cost_metrics, fixed, design, self.target, counters)
         metrics.update(cost)
+        if self.dsm:
+            metrics.update(clock.run("dsm", self.dsm_split().metrics, fixed))
         metrics["validation_faces"] = self.faces.n_validation
         metrics["train_threads"] = int(train_options(config, self.num_threads)["num_threads"])
         return TrialOutcome(metrics, clock.timings,

@@ -79,6 +79,14 @@ METRICS = {
                                     "mean shape, codebooks)"),
         "macs": ("minimize", "multiplies per face (transform, features, output)"),
         "ops": ("minimize", "operations per face: MACs + comparisons + leaf additions"),
+        # driver-state figures on the cached synthetic split (hwcodesign.dsm.split), computed
+        # only when an objective or a budget names one
+        "blink_f1": ("maximize", "blink F1 (any-overlap rule) of the fixed-point model on the "
+                                 "synthetic DSM split"),
+        "ear_rmse": ("minimize", "EAR RMSE against the synthetic ground truth"),
+        "perclos_abs_err": ("minimize", "PERCLOS absolute error on the synthetic split"),
+        "closed_agreement": ("maximize", "fraction of frames whose eyes-closed flag equals "
+                                         "float dlib-68's"),
     },
     "cnn": {
         "error": ("minimize", "top-1 test error after stage-wise fine-tuning"),

@@ -2,8 +2,8 @@
 # dlib's 68-point model with re-fitted leaves, leaf widths, VQ / DL leaf codebooks and the HLS
 # design, judged by the blink F1 of the bit-exact fixed-point model on the cached synthetic DSM
 # split (hwcodesign/dsm/split.py: development faces only; the held-out faces are for reports)
-# and by the estimated kernel latency, with every model memory on chip (BRAM or URAM) and the
-# ZCU102's resources as budgets.
+# and by the estimated kernel latency, with every model memory on chip and the ZCU102's
+# resources as budgets (its XCZU9EG has no UltraRAM: the leaves live in BRAM).
 name: dsm-zcu102
 kind: ert
 description: >
@@ -21,7 +21,7 @@ color_by: leaf_codebook.method
 pretrained:
   model: dlib-68
   cascades: [6, 10, 15]
-  trees_per_cascade: [10, 25, 50]
+  trees_per_cascade: [25, 50, 100]
   refit_leaves: true
   refit_nu: 0.2
 quant:
@@ -35,4 +35,4 @@ leaf_codebook:
   nonzeros: [1, 2]
 hls:
   trees_in_parallel: [1, 2, 4, 8]
-  leaf_storage: [bram, uram]
+  leaf_storage: bram

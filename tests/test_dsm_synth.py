@@ -15,7 +15,7 @@ from hwcodesign.dsm.synth.blinks import eye_events, mouth_events
 from hwcodesign.dsm.synth.render import FaceState, deform
 from hwcodesign.dsm.synth.warp import ThinPlateSpline, warp_window
 from hwcodesign.dsm.tagfile import read_tag
-from hwcodesign.errors import ConfigError
+from hwcodesign.errors import ConfigError, DatasetError
 
 SMALL = SynthOptions(duration_s=3.0, fps=10.0, profile="drowsy", yawns=True, width=240,
                      height=180, eye_px=40.0)
@@ -137,3 +137,14 @@ def test_synth_cli_errors(tmp_path, capsys):
     missing = tmp_path / "none.xml"
     assert main(["dsm", "synth", "--out", str(tmp_path), "--faces", str(missing)]) == 2
     assert "faces XML not found" in capsys.readouterr().err
+
+
+def test_base_faces_from_video_frames(shared_data):
+    from hwcodesign.dsm.synth.faces import video_faces
+
+    faces = video_faces(shared_data / "videos" / "single_face.mp4", count=1)
+    assert len(faces) == 1 and faces[0].split == "video" and faces[0].image is not None
+    canvas = make_canvas(faces[0], 40.0)
+    assert canvas.landmarks.shape == (68, 2)
+    with pytest.raises(DatasetError, match="no frame with a face"):
+        video_faces(shared_data / "videos" / "no_face.mp4", count=1)

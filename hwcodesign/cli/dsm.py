@@ -247,6 +247,11 @@ def _add_synth(sub) -> None:
                    help="imglab XMLs of 68-point faces (default: the bundled dlib faces)")
     p.add_argument("--split", choices=("dev", "heldout", "all"), default="all",
                    help="base-face split of the bundled faces (default all)")
+    p.add_argument("--video-faces", nargs="+", metavar="VIDEO",
+                   help="base faces from frames of these videos instead (landmarks by the "
+                        "float dlib-68), e.g. ../shared/data/videos/single_face.mp4")
+    p.add_argument("--frames-per-video", type=_positive_int, default=3, metavar="N",
+                   help="frames taken from each --video-faces video (default 3)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.add_argument("--duration", type=float, default=60.0, metavar="S",
                    help="seconds per clip (default 60)")
@@ -281,7 +286,13 @@ def run_synth(args) -> int:
     width, height = _size(args.size)
     options = SynthOptions(args.duration, args.fps, args.profile, args.yawns, args.head_turns,
                            args.nir, width, height).check()
-    faces = load_base_faces(args.faces, split=args.split)
+    if args.video_faces:
+        from ..dsm.synth.faces import video_faces
+
+        faces = [f for v in args.video_faces
+                 for f in video_faces(v, count=args.frames_per_video)]
+    else:
+        faces = load_base_faces(args.faces, split=args.split)
     if args.max_faces:
         faces = faces[:args.max_faces]
     out = Path(args.out)

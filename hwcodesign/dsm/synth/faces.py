@@ -6,7 +6,9 @@ least ``min_eye_px`` (35) pixels apart: smaller faces leave the eyelids a few pi
 few to close convincingly.  The faces of ``training_with_face_landmarks.xml`` are the
 development split (thresholds and settings may be tuned on them); those of
 ``testing_with_face_landmarks.xml`` are the held-out split, never used for tuning.  Any other
-imglab XML with 68-point landmarks gives faces of its own split (``custom``).
+imglab XML with 68-point landmarks gives faces of its own split (``custom``).  Frames of a video
+(the shared ``../shared/data/videos``) are an option too (:func:`video_faces`, split
+``video``): their landmarks are the float dlib-68's own prediction, not a human annotation.
 
 Each face is prepared once as a *canvas*: a square crop around it, scaled so that the outer eye
 corners are ``eye_px`` apart, with what lies outside the head blurred away (so that no other
@@ -37,6 +39,7 @@ class BaseFace:
     split: str
     image_path: Path
     landmarks: np.ndarray
+    image: np.ndarray | None = None  # the BGR pixels when they are not read from image_path
 
     def describe(self) -> dict:
         """The face for the JSON sidecar."""
@@ -103,7 +106,8 @@ def make_canvas(face: BaseFace, eye_px: float = 70.0) -> Canvas:
     """The face's canvas (module notes): side 4.5 eye distances, face centred."""
     import cv2
 
-    image = cv2.imread(os.fspath(face.image_path), cv2.IMREAD_COLOR)
+    image = face.image if face.image is not None else \
+        cv2.imread(os.fspath(face.image_path), cv2.IMREAD_COLOR)
     if image is None:
         raise DatasetError(f"cannot read base face image {face.image_path}")
     lm = face.landmarks
@@ -125,3 +129,36 @@ def make_canvas(face: BaseFace, eye_px: float = 70.0) -> Canvas:
     blurred = cv2.GaussianBlur(canvas, (0, 0), sigmaX=side / 25)
     out = (canvas * keep + blurred * (1 - keep)).round().astype(np.uint8)
     return Canvas(face, out, points)
+
+
+def video_faces(video: str | os.PathLike, *, count: int = 3, min_eye_px: float = 35.0,
+                model=None) -> list:
+    """Base faces from ``count`` frames spread over ``video``: the face the monitor's
+    detector finds, landmarks by the float dlib-68 (split ``video``); DatasetError when no
+    frame has a large enough face."""
+    from ..backends import make_backend
+    from ..detectors import make_detector
+    from ..models import load_model
+    from ..sources import open_source
+    from ..tracking import FaceTracker
+
+    model = model or load_model("dlib-68")
+    source = open_source(video)
+    total = source.frame_count or 0
+    step = max(1, total // max(1, count)) if total else 30
+    faces = []
+    for frame in source:
+        if frame.index % step or len(faces) >= count:
+            continue
+        tracker = FaceTracker(make_detector("auto"), make_backend("float", model),
+                              model.ert.mean_shape)
+        result = tracker.step(frame.gray, frame.bgr)
+        if result.landmarks is None or eye_distance(result.landmarks) < min_eye_px:
+            continue
+        faces.append(BaseFace(f"{Path(video).stem}_f{frame.index}", "video", Path(video),
+                              np.asarray(result.landmarks, np.float64), frame.bgr.copy()))
+    source.close()
+    if not faces:
+        raise DatasetError(f"{video}: no frame with a face whose outer eye corners are >= "
+                           f"{min_eye_px} px apart")
+    return faces

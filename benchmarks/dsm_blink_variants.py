@@ -105,9 +105,9 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", default="bench_out/dsm_blinks")
     p.add_argument("--min-blinks", type=int, default=300)
-    p.add_argument("--dev-seconds", type=float, default=240.0)
+    p.add_argument("--dev-seconds", type=float, default=210.0)
     p.add_argument("--compare-seconds", type=float, default=20.0)
-    p.add_argument("--fps", type=float, default=15.0)
+    p.add_argument("--fps", type=float, default=10.0)
     p.add_argument("--relative-threshold", type=float, default=0.75)
     p.add_argument("--codebook-base", choices=("dlib-68", "explorer"), default="explorer",
                    help="the model the VQ/DL rows compress (dlib-68 takes minutes per "
@@ -156,7 +156,7 @@ def main(argv=None) -> int:
     grid = [{"pretrained.cascades": c, "pretrained.trees_per_cascade": t, "quant.leaf_bits": b,
              "leaf_codebook.method": "none", "hls.trees_in_parallel": 8,
              "hls.leaf_storage": "bram"}
-            for c, t, b in ((15, 100, 8), (15, 50, 12), (15, 50, 8), (10, 50, 8))]
+            for c, t, b in ((15, 100, 8), (15, 50, 12), (10, 50, 8))]
     points = explorer_points(grid, _log)
     front = pareto(points)
     report["explorer_points"] = [{"config": q["config"], "metrics": q["metrics"]}
@@ -165,9 +165,14 @@ def main(argv=None) -> int:
     variants = [float_variant,
                 Variant("fixed default", ref_model, "fixed", QuantSpec()),
                 Variant("fixed 8-bit leaves", ref_model, "fixed", QuantSpec(leaf_bits=8))]
-    cb_point = max(points, key=lambda q: q["metrics"]["blink_f1"])
+    # the smallest explorer model: DL sparse coding takes minutes per thousand trees
+    cb_point = min(points, key=lambda q: q["model"].n_trees if hasattr(q["model"], "n_trees")
+                   else q["config"]["pretrained.cascades"]
+                   * q["config"]["pretrained.trees_per_cascade"])
+    c = cb_point["config"]
     cb_model = base if args.codebook_base == "dlib-68" else cb_point["model"]
-    cb_label = "dlib-68" if args.codebook_base == "dlib-68" else "explorer best"
+    cb_label = "dlib-68" if args.codebook_base == "dlib-68" else \
+        f"explorer {c['pretrained.cascades']}x{c['pretrained.trees_per_cascade']}"
     from hwcodesign.cost import HLSDesign
     from hwcodesign.quantize.leaf_codebooks import LeafCodebookSpec, compress_leaves
 

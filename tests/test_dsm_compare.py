@@ -61,6 +61,8 @@ def test_parse_variant_errors(tmp_path):
         parse_variant("a=dlib-68:fixed:q.yaml:x")
     with pytest.raises(DatasetError, match="no clips.json"):
         load_clips(tmp_path)
+    with pytest.raises(ConfigError, match="--truth goes with a single video"):
+        load_clips(tmp_path, truth=tmp_path / "t.tag")
     with pytest.raises(ConfigError, match="must differ"):
         compare([], [parse_variant("a=dlib-68"), parse_variant("a=dlib-68")])
 
@@ -72,6 +74,11 @@ def test_compare_cli(synth_dir, tmp_path, capsys):
     text = capsys.readouterr().out
     assert "| float | float |" in text and "estimates" in text
     assert json.loads(out.read_text())[0]["variant"] == "float"
+    video = next(synth_dir.glob("*.mp4"))
+    assert main(["dsm", "compare", str(video), "--truth", str(video.with_suffix(".tag")),
+                 "--variant", "float=dlib-68", "--max-frames", "10", "--json", str(out)]) == 0
+    assert json.loads(out.read_text())[0]["eval"]["duration_s"] == 3.0  # the truth's length
+    capsys.readouterr()
     assert main(["dsm", "compare", str(synth_dir), "--variant", "x"]) == 2
     assert "NAME=MODEL" in capsys.readouterr().err
     assert main(["dsm", "compare", str(tmp_path / "none.mp4"), "--variant", "a=dlib-68"]) == 2

@@ -349,6 +349,8 @@ def _add_compare(sub) -> None:
     p.add_argument("--variant", action="append", required=True,
                    metavar="NAME=MODEL[:backend[:quant.yaml]]",
                    help="a variant; the first is the reference that tracks (repeat)")
+    p.add_argument("--truth", metavar="T.tag|T.json",
+                   help="ground truth of a single video (a synthetic folder has its own)")
     p.add_argument("--detector", choices=_DETECTORS, default="auto")
     p.add_argument("--options", metavar="YAML", help="DSM thresholds (DSMOptions fields)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", default=[],
@@ -371,7 +373,7 @@ def run_compare(args) -> int:
     if args.relative_threshold is not None and not 0 < args.relative_threshold < 1:
         raise ConfigError(f"--relative-threshold must be in (0, 1), got "
                           f"{args.relative_threshold!r}")
-    clips = load_clips(args.source)
+    clips = load_clips(args.source, args.truth)
     variants = [parse_variant(v) for v in args.variant]
     results = compare(clips, variants, _options(args), detector=args.detector,
                       max_frames=args.max_frames, work_dir=args.work_dir,

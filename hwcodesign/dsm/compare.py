@@ -365,10 +365,14 @@ class VariantResult:
         return row
 
 
-def load_clips(path) -> list[tuple[Path, Path | None]]:
-    """(video, truth or None) of a synthetic folder (its ``clips.json``) or one video."""
+def load_clips(path, truth=None) -> list[tuple[Path, Path | None]]:
+    """(video, truth or None) of a synthetic folder (its ``clips.json``) or of one video
+    (``truth``: its ``.tag`` or sidecar, optional)."""
     path = Path(path)
     if path.is_dir():
+        if truth is not None:
+            raise ConfigError("--truth goes with a single video; a synthetic folder carries "
+                              "its own")
         index = path / "clips.json"
         if not index.is_file():
             raise DatasetError(f"{path} is a folder but not a synthetic set (no clips.json); "
@@ -377,7 +381,9 @@ def load_clips(path) -> list[tuple[Path, Path | None]]:
         return [(path / c["video"], path / c["json"]) for c in clips]
     if not path.is_file():
         raise DatasetError(f"video not found: {path}")
-    return [(path, None)]
+    if truth is not None and not Path(truth).is_file():
+        raise DatasetError(f"truth file not found: {truth}")
+    return [(path, None if truth is None else Path(truth))]
 
 
 def compare(clips, variants: list[Variant], options: DSMOptions | None = None, *,

@@ -105,7 +105,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", default="bench_out/dsm_blinks")
     p.add_argument("--min-blinks", type=int, default=300)
-    p.add_argument("--dev-seconds", type=float, default=210.0)
+    p.add_argument("--dev-seconds", type=float, default=300.0)
     p.add_argument("--compare-seconds", type=float, default=20.0)
     p.add_argument("--fps", type=float, default=10.0)
     p.add_argument("--relative-threshold", type=float, default=0.75)

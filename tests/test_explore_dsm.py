@@ -3,6 +3,8 @@ as objectives and budgets of a short study; the bundled ZCU102 space."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from hwcodesign.explore.objectives import ERTEvaluator, uses_dsm_metrics
@@ -51,7 +53,8 @@ def test_short_dsm_objective_study(dlib_faces, tmp_path, monkeypatch):
 def test_dsm_metrics_are_objectives_and_budgets():
     b = parse_budget("blink_f1 >= 0.9", "ert")
     assert b.met(0.95, {}) and not b.met(0.85, {})
-    space = load_space("models/explore/dsm_zcu102.yaml")
+    space = load_space(Path(__file__).resolve().parents[1] / "models" / "explore"
+                       / "dsm_zcu102.yaml")
     assert space.objectives == ["blink_f1", "latency_ms"]
     assert space.directions() == ["maximize", "minimize"]
     assert space.target == "zcu102" and uses_dsm_metrics(space)

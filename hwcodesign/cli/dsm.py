@@ -1,7 +1,9 @@
 """``hwcodesign dsm COMMAND``: driver-state monitoring (``run``: a video, a folder of frames or a
 camera through detection, landmarks and the state machine to JSON Lines, an annotated video and
 a report; ``bench``: frames per second and per-stage times against the deliverable's UPAT
-pipeline).  A study's trial (``--model STUDY_DIR --trial N|best``) is resolved here, through
+pipeline; ``synth``: synthetic clips with ground truth; ``eval``: a session's JSON Lines against
+ground truth; ``compare``: model variants on the same frames and boxes).  A study's trial
+(``--model STUDY_DIR --trial N|best``) is resolved here, through
 ``explore``, which the ``dsm`` stage does not import."""
 
 from __future__ import annotations
@@ -109,6 +111,9 @@ class Dsm(Command):
         sub = parser.add_subparsers(dest="dsm_command", required=True, metavar="COMMAND")
         _add_run(sub)
         _add_bench(sub)
+        _add_synth(sub)
+        _add_eval(sub)
+        _add_compare(sub)
 
 
 def _options(args):
@@ -233,4 +238,150 @@ def run_bench(args) -> int:
     print(format_table(rows))
     if args.json:
         atomic_write_text(args.json, json.dumps([r.to_dict() for r in rows], indent=1) + "\n")
+    return 0
+
+
+def _add_synth(sub) -> None:
+    p = sub.add_parser("synth", help="synthetic clips with exact blink/yawn ground truth")
+    p.add_argument("--faces", nargs="+", metavar="XML",
+                   help="imglab XMLs of 68-point faces (default: the bundled dlib faces)")
+    p.add_argument("--split", choices=("dev", "heldout", "all"), default="all",
+                   help="base-face split of the bundled faces (default all)")
+    p.add_argument("--video-faces", nargs="+", metavar="VIDEO",
+                   help="base faces from frames of these videos instead (landmarks by the "
+                        "float dlib-68), e.g. ../shared/data/videos/single_face.mp4")
+    p.add_argument("--frames-per-video", type=_positive_int, default=3, metavar="N",
+                   help="frames taken from each --video-faces video (default 3)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--duration", type=float, default=60.0, metavar="S",
+                   help="seconds per clip (default 60)")
+    p.add_argument("--fps", type=float, default=30.0, help="frame rate (default 30)")
+    p.add_argument("--profile", choices=("alert", "drowsy", "mixed"), default="alert")
+    p.add_argument("--seed", type=non_negative_int, default=0)
+    p.add_argument("--yawns", action="store_true",
+                   help="add yawns, with talking and smiles as negatives")
+    p.add_argument("--head-turns", action="store_true", help="add head-roll episodes")
+    p.add_argument("--nir", action="store_true", help="grey low-contrast night look")
+    p.add_argument("--size", default="480x360", metavar="WxH", help="frame size")
+    p.add_argument("--max-faces", type=_positive_int, metavar="N", help="use the first N faces")
+    p.add_argument("--no-realism-check", action="store_true",
+                   help="keep faces on which the float model does not see the closure")
+    p.set_defaults(func=run_synth)
+
+
+def _size(text: str) -> tuple[int, int]:
+    w, sep, h = text.lower().partition("x")
+    try:
+        return int(w), int(h)
+    except ValueError:
+        raise ConfigError(f"--size must be WIDTHxHEIGHT, got {text!r}") from None
+
+
+def run_synth(args) -> int:
+    """``hwcodesign dsm synth``: the realism check, then one clip per passing base face."""
+    from .._io import atomic_write_text
+    from ..dsm.synth import SynthOptions, load_base_faces, synthesize
+    from ..dsm.synth.realism import format_realism, realism_check
+
+    width, height = _size(args.size)
+    options = SynthOptions(args.duration, args.fps, args.profile, args.yawns, args.head_turns,
+                           args.nir, width, height).check()
+    if args.video_faces:
+        from ..dsm.synth.faces import video_faces
+
+        faces = [f for v in args.video_faces
+                 for f in video_faces(v, count=args.frames_per_video)]
+    else:
+        faces = load_base_faces(args.faces, split=args.split)
+    if args.max_faces:
+        faces = faces[:args.max_faces]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if not args.no_realism_check:
+        results = realism_check(faces)
+        print(format_realism(results))
+        atomic_write_text(out / "realism.json",
+                          json.dumps([r.to_dict() for r in results], indent=1) + "\n")
+        keep = {r.face for r in results if r.passed}
+        dropped = [f.name for f in faces if f.name not in keep]
+        if dropped:
+            print(f"excluded (the float model does not see the closure): {', '.join(dropped)}")
+        faces = [f for f in faces if f.name in keep]
+        if not faces:
+            raise ConfigError("no base face passed the realism check")
+    entries = synthesize(faces, out, options, args.seed,
+                         progress=lambda e: print(f"  {e['name']}: {e['frames']} frames, "
+                                                  f"{e['events']}", flush=True))
+    print(f"{len(entries)} clip(s) -> {out}")
+    return 0
+
+
+def _add_eval(sub) -> None:
+    p = sub.add_parser("eval", help="a session's JSON Lines against ground truth")
+    p.add_argument("jsonl", metavar="PRED.jsonl", help="JSON Lines of hwcodesign dsm run")
+    p.add_argument("--truth", required=True, metavar="T.tag|T.json",
+                   help="an Eyeblink8-format .tag file or a synthetic clip's JSON sidecar")
+    p.add_argument("--fps", type=float,
+                   help="frame rate of a .tag file (default: its #fps line, else the "
+                        "session's)")
+    p.add_argument("--json", metavar="FILE", help="write the figures as JSON")
+    p.set_defaults(func=run_eval)
+
+
+def run_eval(args) -> int:
+    """``hwcodesign dsm eval``: blink P/R/F1 under both matching rules and the other figures."""
+    from .._io import atomic_write_text
+    from ..dsm.evaluate import evaluate_session, format_eval
+
+    if args.fps is not None and not args.fps > 0:
+        raise ConfigError(f"--fps must be a number > 0, got {args.fps!r}")
+    result = evaluate_session(args.jsonl, args.truth, fps=args.fps)
+    print(format_eval(result))
+    if args.json:
+        atomic_write_text(args.json, json.dumps(result, indent=1) + "\n")
+    return 0
+
+
+def _add_compare(sub) -> None:
+    p = sub.add_parser("compare", help="model variants on the same frames from the same boxes")
+    p.add_argument("source", metavar="VIDEO|SYNTH_DIR",
+                   help="a video, or a folder written by hwcodesign dsm synth (with truth)")
+    p.add_argument("--variant", action="append", required=True,
+                   metavar="NAME=MODEL[:backend[:quant.yaml]]",
+                   help="a variant; the first is the reference that tracks (repeat)")
+    p.add_argument("--truth", metavar="T.tag|T.json",
+                   help="ground truth of a single video (a synthetic folder has its own)")
+    p.add_argument("--detector", choices=_DETECTORS, default="auto")
+    p.add_argument("--options", metavar="YAML", help="DSM thresholds (DSMOptions fields)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", default=[],
+                   help="one DSMOptions field (after --options)")
+    p.add_argument("--relative-threshold", type=float, metavar="R",
+                   help="eyes closed below R x each variant's calibrated open EAR (instead of "
+                        "the absolute ear_closed)")
+    p.add_argument("--max-frames", type=_positive_int, metavar="N",
+                   help="the first N frames of each clip")
+    p.add_argument("--out", metavar="DIR", help="write each variant's JSON Lines here")
+    p.add_argument("--json", metavar="FILE", help="write the rows as JSON")
+    p.add_argument("--work-dir", metavar="DIR", help="keep exported kernels / ONNX files here")
+    p.set_defaults(func=run_compare)
+
+
+def run_compare(args) -> int:
+    """``hwcodesign dsm compare``: one row per variant (FPGA figures are estimates)."""
+    from ..dsm.compare import compare, format_table, load_clips, parse_variant, write_rows
+
+    if args.relative_threshold is not None and not 0 < args.relative_threshold < 1:
+        raise ConfigError(f"--relative-threshold must be in (0, 1), got "
+                          f"{args.relative_threshold!r}")
+    clips = load_clips(args.source, args.truth)
+    variants = [parse_variant(v) for v in args.variant]
+    results = compare(clips, variants, _options(args), detector=args.detector,
+                      max_frames=args.max_frames, work_dir=args.work_dir,
+                      relative_threshold=args.relative_threshold, out_dir=args.out,
+                      progress=lambda m: print(f"  {m}", flush=True))
+    rows = [r.row() for r in results]
+    print(format_table(rows))
+    print("FPGA figures are estimates of the cost model (hwcodesign.cost), not measurements.")
+    if args.json:
+        write_rows(args.json, rows)
     return 0

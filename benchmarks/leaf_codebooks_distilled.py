@@ -61,7 +61,10 @@ def measure(model, cb, faces, qspec) -> tuple[float, int]:
     """(fixed-point NME on the held-out faces, leaf memory bits)."""
     fixed = quantize_ert(model, qspec, leaf_codebook=cb)
     value = mean_nme(to_pixels(emulate(fixed, faces.items), qspec.out_frac), faces.truth)
-    est = estimate(ModelDims.of(fixed), Widths.of(qspec), HLSDesign(), "zcu104")
+    # leaves priced on chip whatever 'auto' would choose: a plain dlib-68 goes to DDR, whose
+    # leaves hold no on-chip memory, and the compression is a ratio of leaf payloads
+    est = estimate(ModelDims.of(fixed), Widths.of(qspec), HLSDesign(leaf_storage="bram"),
+                   "zcu104")
     return value, sum(m["bits"] for m in est.memories if m["name"] in LEAF_MEMORIES)
 
 

@@ -24,6 +24,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from hwcodesign.cost import HLSDesign, ModelDims, Widths, estimate
+from hwcodesign.cost.ert_structure import LEAF_MEMORIES
 from hwcodesign.ert import load_dat
 from hwcodesign.ert.refit import refit_leaves
 from hwcodesign.ert.trainer import ERTTrainer
@@ -34,7 +35,6 @@ from hwcodesign.quantize.leaf_codebooks import LeafCodebookSpec, compress_leaves
 from hwcodesign.resources import resolve_model
 from hwcodesign.verify import emulate, to_pixels
 
-LEAF_MEMORIES = ("leaves", "codewords", "leaf_codes", "atoms")
 CODEBOOKS = [dict(method="dl", atoms=64, nonzeros=2), dict(method="dl", atoms=32, nonzeros=2),
              dict(method="dl", atoms=128, nonzeros=4), dict(method="vq", codewords=256)]
 FINETUNES = [None, dict(finetune_target="residual", finetune_jitter=1, finetune_ridge=0.01),

@@ -33,6 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import FACES, shared_images
 
 from hwcodesign.cost import HLSDesign, ModelDims, Widths, estimate
+from hwcodesign.cost.ert_structure import LEAF_MEMORIES
 from hwcodesign.ert import ShapePredictor, load_dat
 from hwcodesign.ert.metrics import nme
 from hwcodesign.quantize import QuantSpec, quantize_ert
@@ -42,7 +43,6 @@ from hwcodesign.verify import emulate, to_pixels
 
 #: the leaf memories of the kernel (as the cost model names them); the rest is the model's
 #: splits, pools and mean shape and the kernel's buffers
-LEAF_MEMORIES = ("leaves", "codewords", "leaf_codes", "atoms")
 FINETUNE = dict(finetune_target="teacher", finetune_jitter=20, finetune_ridge=0.01)
 CONFIGS = [
     None,
@@ -105,7 +105,10 @@ def main() -> None:
         fixed = quantize_ert(model, qspec, leaf_codebook=cb)
         nme_fixed = nme(to_pixels(emulate(fixed, items), qspec.out_frac), truth).mean()
         est = estimate(ModelDims.of(fixed), Widths.of(qspec), design, args.target)
-        leaf_bits = sum(m["bits"] for m in est.memories if m["name"] in LEAF_MEMORIES)
+        # the leaf payload whatever the storage (DDR leaves hold no on-chip memory)
+        sized = est if est.leaf_storage != "ddr" else estimate(
+            ModelDims.of(fixed), Widths.of(qspec), HLSDesign(leaf_storage="bram"), args.target)
+        leaf_bits = sum(m["bits"] for m in sized.memories if m["name"] in LEAF_MEMORIES)
         all_bits = sum(m["bits"] for m in est.memories)
         print(f"{label(config):<22}{fit_s:>7.1f}{nme_float:>10.5f}{nme_fixed:>10.5f}"
               f"{leaf_bits / 8e6:>9.3f}{all_bits / 8e6:>11.3f}{est.leaf_storage:>5}"

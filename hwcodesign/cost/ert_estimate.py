@@ -51,8 +51,6 @@ OP_KEYS = ("transform_macs", "feature_macs", "comparisons", "leaf_adds", "image_
            "bytes_image", "bytes_splits", "bytes_leaves", "bytes_leaf_exps", "bytes_pool")
 #: the extra counts of models with leaf codebooks (the emulator's CODEBOOK_KEYS)
 CODEBOOK_OP_KEYS = ("code_adds", "decode_macs", "bytes_codebook")
-#: the memories of leaf codebooks (in place of ``leaves`` / ``leaf_exps``)
-CODEBOOK_MEMORIES = ("leaf_codes", "codewords", "codeword_exps", "atoms")
 
 
 # ----------------------------------------------------------------------------- counts

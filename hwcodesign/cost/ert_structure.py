@@ -26,6 +26,9 @@ DDR_LATENCY_NS = 250.0
 LUTRAM_MAX_BITS = 4096
 #: the widest leaf word one URAM/BRAM row holds (a 72-bit URAM word)
 LEAF_WORD_BITS = 72
+#: the memories that hold a model's leaves: plain leaves and their shifts, or the leaf codes and
+#: codebooks (VQ codewords and their shifts, DL codes and dictionary) that replace them
+LEAF_MEMORIES = ("LEAF", "LEAF_EXP", "CODE", "CODEBOOK", "CODEWORD_EXP", "DL_CODE", "DICTIONARY")
 #: the spec's fractional bits where the widths give none (a cost Widths): QuantSpec's defaults
 _FRACS = {"shape_frac": 28, "mean_frac": 24, "coef_frac": 16, "delta_frac": 22,
           "recip_frac": 24, "out_frac": 8}

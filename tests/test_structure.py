@@ -46,8 +46,11 @@ STAGE_RANK = {
     "emit": 6, "cost": 6,
     "verify": 7,
     "pipeline": 8,
-    "explore": 9, "dsm": 9,
-    "cli": 10, "__main__": 11,
+    # the driver-state application measures a model; explore sits above it because a study
+    # may optimise those figures (blink F1 on the synthetic split, hwcodesign.dsm.split)
+    "dsm": 9,
+    "explore": 10,
+    "cli": 11, "__main__": 12,
 }
 
 

@@ -19,7 +19,9 @@ canonical, so decoding then encoding a file dlib wrote gives the same bytes.
 
 from __future__ import annotations
 
+import mmap
 import os
+import stat
 import warnings
 from pathlib import Path
 
@@ -39,6 +41,9 @@ VERSION = 1
 _INF_EXP, _NINF_EXP, _NAN_EXP = 32000, 32001, 32002
 _FLOAT_DIGITS = 24  # std::numeric_limits<float>::digits
 _TREES_PER_PART = 64  # trees encoded at a time when writing
+#: largest model file read (10x dlib's 68-point model): its tokens take ~5x its size in memory
+MAX_DAT_BYTES = 1 << 30
+_HEADER_BYTES = 256  # the version token and a dlib object's name tag, read before the rest
 
 
 # ---------------------------------------------------------------------------------------------
@@ -259,8 +264,10 @@ def _check_header(data: bytes, source: str) -> int:
 
 
 def decode_dat(data: bytes, source: str = "<bytes>") -> ERTModel:
-    """Decode the bytes of a dlib shape_predictor file into an :class:`ERTModel`."""
-    data = bytes(data) if not isinstance(data, bytes) else data
+    """Decode the bytes of a dlib shape_predictor file (``bytes``, or a buffer such as an
+    ``mmap``) into an :class:`ERTModel`."""
+    if not isinstance(data, bytes | mmap.mmap):
+        data = bytes(data)
     if not data:
         raise ModelFormatError(f"{source}: empty file, not a dlib shape predictor")
     start = _check_header(data, source)
@@ -310,17 +317,45 @@ def decode_dat(data: bytes, source: str = "<bytes>") -> ERTModel:
         cascades.append(Cascade(a, deltas, split_idx, thresh, leaves))
     if tok.remaining():
         raise tok.error(f"{tok.remaining()} unexpected numbers after the end of the model")
-    return ERTModel(mean_shape, cascades)
+    try:
+        return ERTModel(mean_shape, cascades)
+    except ModelFormatError as exc:  # e.g. a NaN leaf: name the file too
+        raise ModelFormatError(f"{source}: {exc}") from None
 
 
 def load_dat(path: str | os.PathLike) -> ERTModel:
-    """Load a dlib ``shape_predictor`` ``.dat`` file; raise ModelFormatError if it is not one."""
+    """Load a dlib ``shape_predictor`` ``.dat`` file; raise ModelFormatError if it is not one.
+
+    The cost is bounded before any work: only a regular file is read (a FIFO, device or
+    folder is refused without blocking), its header is checked from its first bytes, a file
+    over :data:`MAX_DAT_BYTES` is refused, and the rest is mapped, not copied, into memory."""
     path = Path(path)
     try:
-        data = path.read_bytes()
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
     except OSError as exc:
         raise ModelFormatError(f"{path}: cannot read model file ({exc.strerror})") from None
-    return decode_dat(data, str(path))
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            kind = "a folder" if stat.S_ISDIR(info.st_mode) else "not a regular file"
+            raise ModelFormatError(f"{path}: {kind}; a model is a .dat file")
+        if info.st_size == 0:
+            raise ModelFormatError(f"{path}: empty file, not a dlib shape predictor")
+        _check_header(os.pread(fd, _HEADER_BYTES, 0), str(path))
+        if info.st_size > MAX_DAT_BYTES:
+            raise ModelFormatError(f"{path}: {info.st_size:,} bytes, more than the "
+                                   f"{MAX_DAT_BYTES:,} a shape predictor may have (dlib's "
+                                   "68-point model has 99,693,937)")
+        try:
+            data = mmap.mmap(fd, 0, access=mmap.ACCESS_READ)
+        except (OSError, ValueError) as exc:
+            raise ModelFormatError(f"{path}: cannot read model file ({exc})") from None
+    finally:
+        os.close(fd)
+    try:
+        return decode_dat(data, str(path))
+    finally:
+        data.close()
 
 
 # ---------------------------------------------------------------------------------------------

@@ -66,7 +66,8 @@ class ERTModel:
         return len(self.cascades)
 
     def validate(self) -> None:
-        """Check every array's dtype, shape and index range; raise ModelFormatError if wrong."""
+        """Check every array's dtype, shape and index range, and that every value is finite;
+        raise ModelFormatError if wrong."""
         ms = self.mean_shape
         if ms.dtype != np.float32 or ms.ndim != 2 or ms.shape[1] != 2 or ms.shape[0] < 1:
             raise ModelFormatError(f"mean_shape must be float32 (N, 2), got {ms.dtype} {ms.shape}")
@@ -94,6 +95,7 @@ class ERTModel:
                 raise ModelFormatError(f"{where}: thresholds and leaves must be float32")
             if cas.split_idx.min() < 0 or cas.split_idx.max() >= p:
                 raise ModelFormatError(f"{where}: split pixel index outside the pool 0..{p - 1}")
+        _refuse_non_finite(self)
 
     def summary(self) -> dict:
         """Sizes a hardware engineer needs: counts and bytes by part (see :meth:`memory_bytes`)."""
@@ -127,6 +129,30 @@ class ERTModel:
         mean = 2 * n * 4
         return {"splits": splits, "leaves": leaves, "pool": pool, "mean_shape": mean,
                 "total": splits + leaves + pool + mean}
+
+
+def _refuse_non_finite(model: ERTModel) -> None:
+    """ModelFormatError naming the first NaN or infinite value of ``model`` (its cascade, tree
+    and leaf or split): dlib stores such values, but every later stage needs finite ones."""
+    def first(values: np.ndarray) -> tuple | None:
+        bad = ~np.isfinite(values)
+        return None if not bad.any() else np.unravel_index(int(np.argmax(bad)), values.shape)
+
+    def refuse(where: str, value) -> None:
+        raise ModelFormatError(f"{where} is {value}; a model must hold finite numbers only "
+                               "(NaN or infinity: a corrupt or diverged model)")
+
+    at = first(model.mean_shape)
+    if at is not None:
+        refuse(f"mean_shape landmark {at[0]}", model.mean_shape[at])
+    for c, cas in enumerate(model.cascades):
+        for name, values, parts in (("deltas", cas.deltas, ("feature pool pixel",)),
+                                    ("split_thresh", cas.split_thresh, ("tree", "split")),
+                                    ("leaves", cas.leaves, ("tree", "leaf"))):
+            at = first(values)
+            if at is not None:
+                place = ", ".join(f"{part} {int(i)}" for part, i in zip(parts, at))
+                refuse(f"cascade {c}, {place}: {name}", values[at])
 
 
 def random_model(seed: int = 0, *, n_landmarks: int = 5, n_cascades: int = 3, n_trees: int = 10,

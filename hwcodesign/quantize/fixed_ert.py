@@ -188,6 +188,7 @@ def quantize_ert(model: ERTModel, spec: QuantSpec | None = None, *,
     ``model``, :func:`hwcodesign.quantize.leaf_codebooks.compress_leaves`) replaces every
     cascade's leaves by its VQ or DL codes (see the module notes)."""
     spec = spec or QuantSpec()
+    model.validate()  # NaN or inf would become INT64_MIN in the kernel's data
     codes = _leaf_codes(model, leaf_codebook, spec)
     s = spec.shape_frac
     mean = model.mean_shape.astype(np.float64)

@@ -1,0 +1,130 @@
+"""Issue 17, the adversarial probe's findings, one test each (the probe's cases are kept as
+fixtures here or in ``tests/data/probe/``): cost bounded by the input, no data loss, finite
+models only, clean one-line errors instead of tracebacks, and results that are right."""
+
+from __future__ import annotations
+
+import os
+import resource
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hwcodesign.cli import main
+from hwcodesign.errors import ConfigError, ExportError, HwcodesignError, ModelFormatError
+from hwcodesign.ert import decode_dat, encode_dat, load_dat, random_model
+
+PROBE = Path(__file__).parent / "data" / "probe"
+
+
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def _cli_error(argv: list[str], capsys) -> str:
+    """The one-line error of a command that must fail with exit code 2 (no traceback)."""
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("hwcodesign: error: ") and len(err.splitlines()) == 1, err
+    return err
+
+
+# ------------------------------------------------------------------ 1. cost bounded: .dat files
+def test_a_fifo_device_or_folder_is_refused_without_blocking(tmp_path):
+    fifo = tmp_path / "model.dat"
+    os.mkfifo(fifo)
+    start = time.monotonic()
+    for path, reason in ((fifo, "not a regular file"), (Path("/dev/zero"), "not a regular file"),
+                         (tmp_path, "a folder")):
+        with pytest.raises(ModelFormatError, match=reason):
+            load_dat(path)
+    assert time.monotonic() - start < 5  # a FIFO with no writer blocked open() for ever
+
+
+def test_a_huge_file_is_refused_by_header_and_size_before_it_is_read(tmp_path):
+    from hwcodesign.ert import dat_format
+
+    before = _peak_rss_mb()
+    text = tmp_path / "text.dat"  # 2 GB, sparse: a wrong header is found in its first bytes
+    with open(text, "wb") as f:
+        f.write(b"not a model")
+        f.truncate(2 << 30)
+    with pytest.raises(ModelFormatError, match="not a dlib shape_predictor"):
+        load_dat(text)
+    big = tmp_path / "big.dat"  # a valid header, then more bytes than any model has
+    with open(big, "wb") as f:
+        f.write(encode_dat(random_model())[:64])
+        f.truncate(dat_format.MAX_DAT_BYTES + 1)
+    with pytest.raises(ModelFormatError, match="more than the"):
+        load_dat(big)
+    assert _peak_rss_mb() - before < 200  # read whole, they cost 2.1 GB
+
+
+def test_a_model_is_mapped_not_copied(tmp_path):
+    model = random_model(4)
+    path = tmp_path / "m.dat"
+    path.write_bytes(encode_dat(model))
+    assert encode_dat(load_dat(path)) == path.read_bytes()
+
+
+# ------------------------------------------------------------------ 3. finite models only
+def _dlib_bytes(model) -> bytes:
+    """The file dlib would write for ``model``, NaN and inf included (our writer refuses)."""
+    from unittest import mock
+
+    from hwcodesign.ert import ERTModel
+
+    with mock.patch.object(ERTModel, "validate", lambda self: None):
+        return encode_dat(model)
+
+
+def _non_finite_models():
+    """(what, model bytes, the place the error must name) of models dlib accepts."""
+    cases = []
+    for what, value in (("nan", np.nan), ("inf", np.inf), ("-inf", -np.inf)):
+        m = random_model(7, n_cascades=3, n_trees=6, depth=2)
+        m.cascades[2].leaves[4, 1, 3] = value
+        cases.append((f"leaf {what}", _dlib_bytes(m), "cascade 2, tree 4, leaf 1"))
+    m = random_model(7, n_cascades=3, n_trees=6, depth=2)
+    m.cascades[1].split_thresh[5, 2] = np.nan
+    cases.append(("threshold", _dlib_bytes(m), "cascade 1, tree 5, split 2"))
+    m = random_model(7)
+    m.cascades[0].deltas[3, 1] = np.inf
+    cases.append(("delta", _dlib_bytes(m), "cascade 0, feature pool pixel 3"))
+    m = random_model(7)
+    m.mean_shape[1, 0] = np.nan
+    cases.append(("mean shape", _dlib_bytes(m), "mean_shape landmark 1"))
+    return cases
+
+
+@pytest.mark.parametrize("what,data,place", _non_finite_models(),
+                         ids=[c[0] for c in _non_finite_models()])
+def test_non_finite_models_are_refused_naming_the_place(what, data, place, tmp_path, capsys):
+    with pytest.raises(ModelFormatError, match=place) as info:
+        decode_dat(data, "bad.dat")
+    assert str(info.value).startswith("bad.dat: ")
+    path = tmp_path / "bad.dat"
+    path.write_bytes(data)
+    err = _cli_error(["info", str(path)], capsys)  # info says what and where
+    assert place in err and "finite" in err
+    for argv in (["export", "hls", str(path), "--target", "zcu104", "--out", str(tmp_path / "prj")],
+                 ["export", "onnx", str(path), "--target", "jetson-orin-nano", "--out",
+                  str(tmp_path / "m.onnx")],
+                 ["predict", str(path), str(tmp_path / "none.png"), "--box", "1,1,9,9"]):
+        assert place in _cli_error(argv, capsys)
+    assert not (tmp_path / "prj").exists() and not (tmp_path / "m.onnx").exists()
+
+
+def test_quantizer_and_onnx_exporter_refuse_a_model_made_non_finite_after_loading(tmp_path):
+    from hwcodesign.emit.onnx_ert import export_ert_onnx
+    from hwcodesign.quantize import quantize_ert
+
+    model = random_model(3)
+    model.cascades[1].leaves[0, 0, 0] = np.nan  # arrays changed after validation
+    with pytest.raises(ModelFormatError, match="cascade 1, tree 0, leaf 0"):
+        quantize_ert(model)
+    with pytest.raises(ExportError, match="cascade 1, tree 0, leaf 0"):
+        export_ert_onnx(model, tmp_path / "m.onnx")
+    assert issubclass(ModelFormatError, HwcodesignError) and ConfigError

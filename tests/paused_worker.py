@@ -3,7 +3,7 @@ that a test knows where a worker is instead of polling for it and racing it.
 
     python tests/paused_worker.py K WORKER-ARGUMENTS...
 
-runs ``python -m hwcodesign.explore.worker WORKER-ARGUMENTS``, except that when the worker is
+runs ``python -m hwcodesign.cli.explore_worker WORKER-ARGUMENTS``, except that when the worker is
 about to evaluate its K-th configuration (its trial is RUNNING, its parameters are sampled and
 its heartbeat is going), it prints ``paused at K`` on stdout and waits for a line on stdin.  The
 test then writes that line, or kills the process where it stands.
@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import sys
 
-from hwcodesign.explore import objectives, worker
+from hwcodesign.cli import explore_worker as worker
+from hwcodesign.explore import objectives
 
 
 def pausing(make_evaluator, pause_at: int):

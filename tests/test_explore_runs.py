@@ -52,8 +52,12 @@ def test_multi_objective_samplers_use_the_budgets_and_repeat_for_a_seed(tmp_path
     path = _space_file(tmp_path / "s.yaml", dlib_faces, sampler=sampler, trials=12)
     study, space = _run_in_process(path, tmp_path / "a.db")
     assert type(study.sampler).__name__ == cls
+    from hwcodesign.explore.study import trial_counts
+
     trials = study.get_trials()
-    assert len(trials) == 12 and all(t.state.name == "COMPLETE" for t in trials)
+    # 12 distinct configurations; the samplers' repeats of measured ones are not counted
+    assert trial_counts(study)["done"] == 12 and len(trials) >= 12
+    assert all(t.state.name == "COMPLETE" for t in trials)
     assert len(study.directions) == len(space.objectives) == 3
     for t in trials:  # each budget and "fits the target", as the samplers' constraints
         assert sorted(t.constraints) == sorted([b.text for b in space.budgets] + ["fits target"])
@@ -61,7 +65,7 @@ def test_multi_objective_samplers_use_the_budgets_and_repeat_for_a_seed(tmp_path
     assert study.best_trials
     if sampler == "nsga2":
         generations = {t.system_attrs["NSGAIISampler:generation"] for t in trials}
-        assert generations == {0, 1, 2}
+        assert {0, 1, 2} <= generations
     again, _ = _run_in_process(path, tmp_path / "b.db")
     assert [t.params for t in again.get_trials()] == [t.params for t in trials]
     other = _space_file(tmp_path / "o.yaml", dlib_faces, sampler=sampler, trials=4, seed=6)

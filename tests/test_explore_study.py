@@ -112,7 +112,10 @@ def test_two_workers_share_one_study(two_worker_study):
     out, run = two_worker_study
     trials = _trials(out, "proc")
     done = [t for t in trials if t.state.name == "COMPLETE"]
-    assert len(done) >= 8 and len(trials) <= 9   # two workers may both start the last one
+    new = [t for t in done if "duplicate_of" not in t.user_attrs]
+    # 8 distinct configurations (repeats are not counted); two workers may both start the last
+    assert len({json.dumps(t.params, sort_keys=True) for t in done}) >= 8
+    assert len(new) <= 9
     workers = {t.user_attrs["worker"] for t in done}
     assert len(workers) == 2, workers
     assert all(t.user_attrs["result"]["metrics"]["counts_match"] for t in done)
@@ -255,14 +258,19 @@ def test_a_configuration_measured_before_is_reused_not_retrained(tmp_path, dlib_
                                     train={"cascade_depth": [2, 3]}, quant={"leaf_bits": 8},
                                     hls={"trees_in_parallel": 1, "leaf_storage": "bram"}))
     study, space = open_study(space, default_storage_url(tmp_path), None)
+    for _ in range(2):  # the same configuration twice in a row, then the sampler's
+        study.enqueue_trial({"train.cascade_depth": 2})
     run_worker(study, space, out_dir=tmp_path)
     trials = study.get_trials()
-    assert len(trials) == 5 and all(t.state.name == "COMPLETE" for t in trials)
+    assert len(trials) >= 3 and all(t.state.name == "COMPLETE" for t in trials)
+    assert trials[1].user_attrs["duplicate_of"] == trials[0].number
     firsts = {t.params["train.cascade_depth"]: t for t in trials
               if "duplicate_of" not in t.user_attrs}
     seen = {t.params["train.cascade_depth"] for t in trials}
-    assert sorted(firsts) == sorted(seen)     # 5 trials of 2 configurations: each trained once
+    assert sorted(firsts) == sorted(seen) == [2, 3]   # 2 configurations: each trained once
     assert len(list((tmp_path / "models").iterdir())) == len(seen)
+    # repeats do not count toward the 5 trials: the study stops once both are measured
+    assert "every one of the space's 2 configurations" in study.user_attrs["stopped_early"]
     for t in trials:
         twin = firsts[t.params["train.cascade_depth"]]
         assert t.values == twin.values and t.constraints == twin.constraints

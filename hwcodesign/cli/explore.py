@@ -65,7 +65,10 @@ class Explore(Command):
         c = result.counts
         print(f"study {result.study_name}: {c['complete']} completed, {c['error']} failed with "
               f"an error (see the error column of trials.csv), {c['stale']} lost to killed "
-              f"workers (retried), {c['running']} still running")
+              f"workers (retried), {c['running']} still running; {c['repeat']} repeated a "
+              "measured configuration (not counted)")
+        if result.stopped_early:
+            print(f"stopped early: {result.stopped_early}")
         print(f"report -> {result.results_dir / 'report.html'} (and report.md, trials.csv, "
               "pareto.csv, plots)")
         return 1 if any(code != 0 for code in result.worker_codes) else 0

@@ -1,5 +1,5 @@
 """One exploration worker process: ``python -m hwcodesign.cli.explore_worker --storage URL
---study NAME [--worker I] [--out DIR] [--heartbeat S] [--threads T]``.
+--study NAME [--worker I] [--out DIR] [--heartbeat S] [--threads T] [--seed N]``.
 
 ``hwcodesign explore --workers N`` starts N of these; each opens the shared study, runs trials
 until the study has its target number and exits (see
@@ -24,12 +24,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default=None)
     p.add_argument("--heartbeat", type=int, default=5)
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--seed", type=int, default=None,
+                   help="the sampler's seed (default: from the host, process id and --worker)")
     args = p.parse_args(argv)
     try:
         from ..explore.study import open_study, run_worker
 
         study, space = open_study(None, args.storage, args.study, resume=True,
-                                  heartbeat=args.heartbeat, worker=args.worker)
+                                  heartbeat=args.heartbeat, worker=args.worker,
+                                  seed=args.seed)
         if space.kind == "cnn":
             import torch
 

@@ -242,7 +242,24 @@ def _front_2d(records: list[dict], x: str, y: str, space: SearchSpace) -> list[d
 
 
 # ----------------------------------------------------------------------------- report
-def _summary_lines(records: list[dict], space: SearchSpace, study_name: str) -> list[str]:
+def study_status(study, space: SearchSpace) -> str | None:
+    """Why the study holds fewer distinct finished configurations than its target (it stopped
+    early, or its workers have not finished), or None when it reached it."""
+    from .study import STOPPED_ATTR, trial_counts
+
+    counts = trial_counts(study)
+    target = int(study.user_attrs.get("trials", space.trials))
+    if counts["done"] >= target:
+        return None
+    why = study.user_attrs.get(STOPPED_ATTR)
+    if why:
+        return f"stopped early: {why}"
+    return (f"not finished: {counts['done']} of the target {target} configurations so far "
+            "(workers still running, or stopped: --resume continues)")
+
+
+def _summary_lines(records: list[dict], space: SearchSpace, study_name: str,
+                   status: str | None = None) -> list[str]:
     states = {}
     for r in records:
         key = r["state"] if r["state"] != "FAIL" else ("FAIL (error)" if r["error"]
@@ -255,7 +272,8 @@ def _summary_lines(records: list[dict], space: SearchSpace, study_name: str) -> 
             "- budgets: " + (", ".join(f"`{b.text}`" for b in space.budgets) or "none")
             + (f"; and fits `{space.target}`" if space.kind == "ert" else ""),
             "- trials: " + ", ".join(f"{v} {k}" for k, v in sorted(states.items())),
-            f"- within budgets: {len(feasible(records))}"]
+            f"- within budgets: {len(feasible(records))}"] + (
+                [f"- **{status}**"] if status else [])
 
 
 def _timing_line(records: list[dict]) -> str:
@@ -272,13 +290,14 @@ def _timing_line(records: list[dict]) -> str:
 
 
 def markdown_report(records: list[dict], space: SearchSpace, study_name: str,
-                    plots: dict[str, bytes], embed: bool) -> str:
-    """The report as Markdown; ``embed`` puts the plots inline as data URIs."""
+                    plots: dict[str, bytes], embed: bool, status: str | None = None) -> str:
+    """The report as Markdown; ``embed`` puts the plots inline as data URIs; ``status``
+    (:func:`study_status`) is said in the summary."""
     front = pareto_front(records, space)
     lines = [f"# Design-space exploration: {space.name}", ""]
     if space.description:
         lines += [space.description.strip(), ""]
-    lines += _summary_lines(records, space, study_name)
+    lines += _summary_lines(records, space, study_name, status)
     t = _timing_line(records)
     if t:
         lines.append(t)
@@ -308,8 +327,8 @@ def markdown_report(records: list[dict], space: SearchSpace, study_name: str,
 
 
 def html_report(records: list[dict], space: SearchSpace, study_name: str,
-                plots: dict[str, bytes]) -> str:
-    """A self-contained HTML page: summary, Pareto table, embedded plots."""
+                plots: dict[str, bytes], status: str | None = None) -> str:
+    """A self-contained HTML page: summary (with ``status``), Pareto table, embedded plots."""
     front = pareto_front(records, space)
     params, metrics = space.varied(), _table_columns(space)
     esc = html.escape
@@ -320,8 +339,8 @@ def html_report(records: list[dict], space: SearchSpace, study_name: str,
         for r in front)
     head = "".join(f"<th>{esc(h)}</th>" for h in ["trial", *[p.split('.', 1)[1] for p in params],
                                                    *metrics])
-    summary = "".join(f"<li>{esc(line[2:]).replace('`', '')}</li>"
-                      for line in _summary_lines(records, space, study_name)
+    summary = "".join(f"<li>{esc(line[2:]).replace('`', '').replace('**', '')}</li>"
+                      for line in _summary_lines(records, space, study_name, status)
                       + ([_timing_line(records)] if _timing_line(records) else []))
     imgs = "".join(f'<p><img alt="{esc(n)}" src="data:image/png;base64,'
                    f'{base64.b64encode(p).decode()}"></p>' for n, p in plots.items())
@@ -356,10 +375,11 @@ def write_results(study, space: SearchSpace, out_dir: str | os.PathLike) -> Path
                 plots[f"pareto_{y}_vs_{x}.png"] = pareto_plot(records, space, y, x)
         for name, png in plots.items():
             (tmp / name).write_bytes(png)
+        status = study_status(study, space)
         atomic_write_text(tmp / "report.md", markdown_report(records, space, study.study_name,
-                                                             plots, embed=False))
+                                                             plots, embed=False, status=status))
         atomic_write_text(tmp / "report.html", html_report(records, space, study.study_name,
-                                                           plots))
+                                                           plots, status))
         old = None
         if final.exists():
             old = Path(tempfile.mkdtemp(dir=out, prefix=f".{RESULTS}.old."))

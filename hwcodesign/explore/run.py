@@ -23,6 +23,7 @@ class ExploreResult:
     results_dir: Path
     counts: dict
     worker_codes: list
+    stopped_early: str | None = None
 
 
 def default_workers() -> int:
@@ -37,7 +38,15 @@ def explore(space: SearchSpace | None, out_dir: str | os.PathLike, *,
     """Run (or continue) an exploration with ``workers`` local processes and write
     ``<out>/results``; ``space`` None with ``resume`` takes the study's stored space."""
     from .report import write_results
-    from .study import default_storage_url, monitor, open_study, start_workers, trial_counts
+    from .study import (
+        STOPPED_ATTR,
+        default_storage_url,
+        monitor,
+        open_study,
+        start_workers,
+        study_exists,
+        trial_counts,
+    )
 
     if isinstance(workers, bool) or not isinstance(workers, int) or not 0 <= workers <= 256:
         raise ConfigError(f"--workers must be in [0, 256], got {workers!r}")
@@ -49,6 +58,8 @@ def explore(space: SearchSpace | None, out_dir: str | os.PathLike, *,
 
         stored = read_yaml(out / "space.yaml", "search space")  # this folder's last study
         study_name = stored.get("name") if isinstance(stored, dict) else None
+    name = study_name or (space.name if space is not None else None)
+    created = name is not None and not resume and not study_exists(url, name)
     study, space = open_study(space, url, study_name, resume=resume, heartbeat=heartbeat,
                               trials=trials)
     if space.kind == "ert" and workers:  # fail here, not in every worker, if data is missing
@@ -59,7 +70,8 @@ def explore(space: SearchSpace | None, out_dir: str | os.PathLike, *,
     atomic_write_text(out / "space.yaml", yaml.safe_dump(space.to_dict(), sort_keys=False))
     codes = []
     if workers:
-        procs = start_workers(workers, url, study.study_name, out, heartbeat, threads)
+        procs = start_workers(workers, url, study.study_name, out, heartbeat, threads,
+                              space.seed if created else None)
         monitor(study, space, procs, progress=progress)
         codes = [p.returncode for p, _ in procs]
         for (_, log), code in zip(procs, codes):
@@ -69,4 +81,5 @@ def explore(space: SearchSpace | None, out_dir: str | os.PathLike, *,
                       + " | ".join(tail), file=sys.stderr)
     counts = trial_counts(study)
     results = write_results(study, space, out)
-    return ExploreResult(study.study_name, url, results, counts, codes)
+    return ExploreResult(study.study_name, url, results, counts, codes,
+                         study.user_attrs.get(STOPPED_ATTR))

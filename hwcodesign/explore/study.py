@@ -10,19 +10,24 @@
   looks, and :class:`~optuna.storages.RetryHeartbeatStaleTrialCallback` queues a copy with the
   same parameters (system attribute ``failed_trial`` = the original's number); a trial killed
   before its first heartbeat is caught by :func:`fail_stale`.  Completed trials are in the
-  database and are never redone.  Journal storages have no heartbeats: a
-  killed worker's trial stays RUNNING there.
+  database and are never redone.  Journal storages get the same heartbeats
+  (:mod:`.journal`).
 - **Workers** are real processes (``python -m hwcodesign.cli.explore_worker``); each loops
-  until the study holds ``trials`` finished trials (completed, or failed with a recorded error such
-  as a design the model cannot have) and no retry is waiting.
+  until the study holds ``trials`` finished configurations (completed, or failed with a
+  recorded error such as a design the model cannot have) and no retry is waiting.  A trial that
+  repeats a configuration an earlier trial finished is not counted (:func:`trial_counts`); a
+  study stops early, saying why in its user attribute ``stopped_early``, once every
+  configuration of a finite space is measured or the sampler proposed only measured ones
+  :data:`REPEAT_LIMIT` times in a row.
 - **Samplers**: ``grid`` (every combination of the varied dimensions), ``random``, ``nsga2``
   and ``tpe``, both multi-objective; the budgets reach them as trial constraints
-  (``Trial.set_constraint``, <= 0 met).  Worker ``i`` seeds its sampler with
-  ``seed + 7919 * i``.
+  (``Trial.set_constraint``, <= 0 met).  Seeds: :func:`sampler_seed`.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import os
 import socket
@@ -36,6 +41,9 @@ from .space import SearchSpace, space_from_mapping
 
 DEFAULT_HEARTBEAT_S = 5
 SPACE_ATTR = "space"
+STOPPED_ATTR = "stopped_early"
+#: consecutive trials repeating measured configurations after which a study stops early
+REPEAT_LIMIT = 50
 
 
 def _optuna():
@@ -60,28 +68,23 @@ def open_storage(url: str, heartbeat: int = DEFAULT_HEARTBEAT_S):
     if isinstance(heartbeat, bool) or not isinstance(heartbeat, int) or heartbeat < 1:
         raise ConfigError(f"--heartbeat must be a whole number of seconds >= 1, got "
                           f"{heartbeat!r}")
-    if url.startswith("journal:"):
-        from optuna.storages.journal import JournalFileBackend
+    from optuna.storages import RetryHeartbeatStaleTrialCallback
 
-        path = url[len("journal:"):]
-        path = path[2:] if path.startswith("//") else path
-        if not path:
-            raise ConfigError("--storage journal:PATH needs a file path")
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        return optuna.storages.JournalStorage(JournalFileBackend(path))
+    retry = RetryHeartbeatStaleTrialCallback(max_retry=3)
+    if url.startswith("journal:"):
+        from .journal import HeartbeatJournalStorage, journal_path
+
+        return HeartbeatJournalStorage(journal_path(url), heartbeat, 3 * heartbeat, retry)
     kwargs = {}
     if url.startswith("sqlite:"):
         kwargs = {"connect_args": {"timeout": 120}}
         db = url[len("sqlite:///"):]
         if db and db != ":memory:":
             Path(db).parent.mkdir(parents=True, exist_ok=True)
-    from optuna.storages import RetryHeartbeatStaleTrialCallback
-
     try:
         storage = optuna.storages.RDBStorage(
             url, engine_kwargs=kwargs, heartbeat_interval=heartbeat,
-            grace_period=3 * heartbeat,
-            heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=3))
+            grace_period=3 * heartbeat, heartbeat_stale_trial_callback=retry)
     except Exception as exc:  # sqlalchemy: bad URL, missing driver, unreachable server
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise ConfigError(f"--storage {url!r}: cannot open the study storage ({first})") \
@@ -107,10 +110,23 @@ def _sqlite_wal(engine) -> None:
     engine.dispose()  # connections opened before the listener get the pragmas on reconnect
 
 
-def make_sampler(space: SearchSpace, worker: int = 0):
-    """The space's sampler, seeded for worker ``worker``."""
+def sampler_seed(space_seed: int, worker: int, primary: bool) -> int:
+    """The sampler seed of worker ``worker`` of this process.
+
+    ``primary``: the workers started by the process that created the study get
+    ``space_seed + 7919 * worker`` (a fresh study repeats for its seed).  Any other worker
+    (another machine or process joining the study, ``--resume``) mixes the host name and
+    process id in: two processes' worker 0 drew the same points before."""
+    if primary:
+        return space_seed + 7919 * worker
+    key = f"{space_seed}:{socket.gethostname()}:{os.getpid()}:{worker}".encode()
+    return int.from_bytes(hashlib.sha256(key).digest()[:4], "little") & 0x7FFF_FFFF
+
+
+def make_sampler(space: SearchSpace, worker: int = 0, seed: int | None = None):
+    """The space's sampler, seeded with ``seed`` (default: ``space.seed + 7919 * worker``)."""
     optuna = _optuna()
-    seed = space.seed + 7919 * worker
+    seed = sampler_seed(space.seed, worker, True) if seed is None else seed
     if space.sampler == "grid":
         grid = space.grid()
         if not grid:
@@ -128,12 +144,13 @@ def make_sampler(space: SearchSpace, worker: int = 0):
 
 def open_study(space: SearchSpace | None, storage_url: str, study_name: str | None, *,
                resume: bool = False, heartbeat: int = DEFAULT_HEARTBEAT_S,
-               trials: int | None = None, worker: int = 0):
+               trials: int | None = None, worker: int = 0, seed: int | None = None):
     """(study, space): create the study or join the existing one of that name.
 
     An existing study keeps its search space; a different ``space`` is a ConfigError.
     ``resume`` requires the study to exist and takes its space when ``space`` is None.
-    ``trials`` changes the target number of trials of the study.
+    ``trials`` changes the target number of trials of the study.  The sampler is seeded with
+    ``seed``, else by :func:`sampler_seed` (primary when this call created the study).
     """
     optuna = _optuna()
     storage = open_storage(storage_url, heartbeat)
@@ -141,7 +158,8 @@ def open_study(space: SearchSpace | None, storage_url: str, study_name: str | No
     if name is None:
         raise ConfigError("--resume without --space needs --study NAME (or the default space)")
     names = {s.study_name for s in optuna.study.get_all_study_summaries(storage)}
-    if name in names:
+    created = name not in names
+    if not created:
         study = optuna.load_study(study_name=name, storage=storage)
         stored = study.user_attrs.get(SPACE_ATTR)
         if stored is None:
@@ -166,16 +184,35 @@ def open_study(space: SearchSpace | None, storage_url: str, study_name: str | No
         study.set_user_attr(SPACE_ATTR, space.to_dict())
         study.set_user_attr("trials", int(trials or space.trials))
         study.set_user_attr("objectives", list(space.objectives))
-    study.sampler = make_sampler(space, worker)
+    if seed is None:
+        seed = sampler_seed(space.seed, worker, created)
+    study.sampler = make_sampler(space, worker, seed)
     return study, space
 
 
+def study_exists(storage_url: str, name: str) -> bool:
+    """Whether the storage holds a study called ``name``."""
+    optuna = _optuna()
+    storage = open_storage(storage_url)
+    return name in {s.study_name for s in optuna.study.get_all_study_summaries(storage)}
+
+
+def config_key(config) -> str:
+    """A configuration as a comparable text (its parameters, sorted)."""
+    return json.dumps(config, sort_keys=True, default=str)
+
+
 def trial_counts(study) -> dict:
-    """Trials by state, with 'done' = completed + failed with a recorded error."""
+    """Trials by state; 'repeat' = finished trials (completed or failed with a recorded error)
+    whose configuration an earlier trial had finished, 'done' = the finished ones that are
+    not repeats (distinct configurations), 'streak' = repeats since the last new one."""
     optuna = _optuna()
     TS = optuna.trial.TrialState
-    counts = {"complete": 0, "error": 0, "running": 0, "waiting": 0, "stale": 0}
-    for t in study.get_trials(deepcopy=False):
+    counts = {"complete": 0, "error": 0, "running": 0, "waiting": 0, "stale": 0, "repeat": 0,
+              "streak": 0}
+    seen: set[str] = set()
+    for t in sorted(study.get_trials(deepcopy=False), key=lambda t: t.number):
+        finished = t.state == TS.COMPLETE or (t.state == TS.FAIL and "error" in t.user_attrs)
         if t.state == TS.COMPLETE:
             counts["complete"] += 1
         elif t.state == TS.FAIL:
@@ -184,8 +221,45 @@ def trial_counts(study) -> dict:
             counts["running"] += 1
         elif t.state == TS.WAITING:
             counts["waiting"] += 1
-    counts["done"] = counts["complete"] + counts["error"]
+        if finished:
+            key = config_key(t.user_attrs.get("config", t.params))
+            repeat = key in seen
+            seen.add(key)
+            counts["repeat"] += repeat
+            counts["streak"] = counts["streak"] + 1 if repeat else 0
+    counts["done"] = counts["complete"] + counts["error"] - counts["repeat"]
     return counts
+
+
+def space_size(space: SearchSpace) -> int | None:
+    """How many distinct configurations the space holds, or None when it is continuous or
+    has conditional dimensions (then only the repeat streak stops a study early)."""
+    from .schema import CONDITIONS
+
+    size = 1
+    for name in space.varied():
+        dim = space.dimensions[name]
+        if name in CONDITIONS:
+            return None
+        if dim.choices is not None:
+            size *= len(dim.choices)
+        elif dim.step is None and not dim.integer:
+            return None
+        else:
+            step = dim.step or 1
+            size *= int(math.floor((dim.high - dim.low) / step + 1e-9)) + 1
+    return size
+
+
+def stop_reason(space: SearchSpace, counts: dict) -> str | None:
+    """Why the study should stop before its target (see the module notes), or None."""
+    size = space_size(space)
+    if size is not None and counts["done"] >= size:
+        return f"every one of the space's {size} configurations is measured"
+    if counts["streak"] >= REPEAT_LIMIT:
+        return (f"the sampler proposed only measured configurations in the last "
+                f"{counts['streak']} trials")
+    return None
 
 
 def fail_stale(study, grace_s: float) -> None:
@@ -234,6 +308,11 @@ def run_worker(study, space: SearchSpace, *, out_dir: str | os.PathLike | None,
         counts = trial_counts(study)
         if counts["done"] >= target and not counts["waiting"]:
             break
+        reason = stop_reason(space, counts) if not counts["waiting"] else None
+        if reason is not None:
+            study.set_user_attr(STOPPED_ATTR, f"{reason} ({counts['done']} of the target "
+                                              f"{target})")
+            break
         if counts["waiting"] or counts["done"] + counts["running"] < target:
             study.optimize(objective, n_trials=1, catch=(HwcodesignError,),
                            gc_after_trial=False)
@@ -253,16 +332,21 @@ def _grid_exhausted(study, optuna) -> bool:
 
 # ----------------------------------------------------------------------------- processes
 def worker_command(storage_url: str, study_name: str, worker: int, out_dir, heartbeat: int,
-                   num_threads: int) -> list[str]:
-    """The command line of one worker process."""
+                   num_threads: int, seed: int | None = None) -> list[str]:
+    """The command line of one worker process (``seed``: its sampler's, else its own
+    :func:`sampler_seed`)."""
     return [sys.executable, "-m", "hwcodesign.cli.explore_worker", "--storage", storage_url,
             "--study", study_name, "--worker", str(worker), "--out", str(out_dir),
-            "--heartbeat", str(heartbeat), "--threads", str(num_threads)]
+            "--heartbeat", str(heartbeat), "--threads", str(num_threads),
+            *([] if seed is None else ["--seed", str(seed)])]
 
 
 def start_workers(n: int, storage_url: str, study_name: str, out_dir, heartbeat: int,
-                  num_threads: int | None = None) -> list[tuple[subprocess.Popen, Path]]:
-    """Start ``n`` worker processes; their output goes to ``<out>/logs/worker_<i>.log``."""
+                  num_threads: int | None = None, space_seed: int | None = None
+                  ) -> list[tuple[subprocess.Popen, Path]]:
+    """Start ``n`` worker processes; their output goes to ``<out>/logs/worker_<i>.log``.
+    ``space_seed`` (the caller created the study) gives them the primary seeds of
+    :func:`sampler_seed`; without it each worker seeds itself by host, pid and number."""
     if num_threads is None:  # the split search's products are small: extra BLAS threads
         num_threads = 1      # only contend (2 threads trained 10x slower on a busy 2-core box)
     logs = Path(out_dir) / "logs"
@@ -271,8 +355,9 @@ def start_workers(n: int, storage_url: str, study_name: str, out_dir, heartbeat:
     for i in range(n):
         log_path = logs / f"worker_{i}.log"
         with open(log_path, "ab") as log:
+            seed = None if space_seed is None else sampler_seed(space_seed, i, True)
             proc = subprocess.Popen(worker_command(storage_url, study_name, i, out_dir,
-                                                   heartbeat, num_threads),
+                                                   heartbeat, num_threads, seed),
                                     stdout=log, stderr=subprocess.STDOUT,
                                     stdin=subprocess.DEVNULL)
         procs.append((proc, log_path))

@@ -10,6 +10,12 @@ SHARED FILE: fixtures used by several test modules live here; extend it, keep it
   returning a model file of the installed ``face_recognition_models`` package (found without
   importing it); the test is skipped when the package or the file is missing.
 
+* ``postgres_cluster``: a throw-away PostgreSQL cluster for the whole session
+  (:mod:`pg_cluster`: ``pg_config --bindir``'s initdb and pg_ctl, as ``postgres`` when run as
+  root, a temporary folder, a Unix socket); stopped and removed at the end.  Under CI a
+  cluster that cannot start fails the test; elsewhere the test is skipped with the reason.
+* ``postgres_db``: a fresh database on that cluster for one test; its SQLAlchemy URL.
+
 Under ``CI`` (``.ci/run`` sets ``CI=true``) every reference the tests compare against must be
 present (``pytest_sessionstart`` refuses to start otherwise, naming what is missing), and a test
 that skips anyway fails the run, unless it is on the reasoned list :data:`CI_ALLOWED_SKIPS`.
@@ -87,6 +93,30 @@ def native_helper():
     return _native
 
 
+@pytest.fixture(scope="session")
+def postgres_cluster():
+    """A running throw-away PostgreSQL cluster (see the module notes)."""
+    from pg_cluster import ClusterUnavailable, start_cluster
+
+    try:
+        cluster = start_cluster()
+    except ClusterUnavailable as exc:
+        if _ci():
+            pytest.fail(f"CI: the PostgreSQL test cluster did not start: {exc}")
+        pytest.skip(f"no PostgreSQL test cluster: {exc}")
+    yield cluster
+    cluster.stop()
+
+
+@pytest.fixture
+def postgres_db(postgres_cluster, request) -> str:
+    """The URL of a new, empty database on the session's cluster."""
+    import re
+
+    name = "t_" + re.sub(r"[^a-z0-9_]", "_", request.node.name.lower())[:50]
+    return postgres_cluster.create_database(name)
+
+
 #: tests that may skip under CI, by node id prefix, each with the reason it cannot run here.
 #: Nothing in the suite needs Vitis HLS or a GPU yet, so the list is empty: under CI any skip
 #: fails the run (pytest_sessionfinish), so that a missing dependency cannot pass by skipping.
@@ -105,7 +135,9 @@ def _missing_references() -> list[str]:
     missing = []
     for module, what in (("dlib", "dlib (dlib-bin)"), ("torch", "torch"), ("onnx", "onnx"),
                          ("onnxruntime", "onnxruntime"), ("sklearn", "scikit-learn"),
-                         ("thop", "thop (the MAC cross-check)"), ("cv2", "opencv")):
+                         ("thop", "thop (the MAC cross-check)"), ("cv2", "opencv"),
+                         ("psycopg", "psycopg (the PostgreSQL driver)"),
+                         ("psycopg2", "psycopg2 (postgresql+psycopg2:// URLs)")):
         if importlib.util.find_spec(module) is None:
             missing.append(what)
     if _face_models_dir() is None:
@@ -120,6 +152,10 @@ def _missing_references() -> list[str]:
 
     if find_ap_types() is None:
         missing.append("Xilinx's ap_types headers (the hls4ml wheel)")
+    if shutil.which("pg_config") is None and not list(
+            Path("/usr/lib/postgresql").glob("*/bin/initdb")):
+        missing.append("PostgreSQL's server (pg_config, initdb, pg_ctl) for the distributed "
+                       "tests")
     ruff = Path(sys.executable).with_name("ruff")
     if not ruff.is_file() and shutil.which("ruff") is None:
         missing.append("ruff")

@@ -306,7 +306,8 @@ def run_worker(study, space: SearchSpace, *, out_dir: str | os.PathLike | None,
     while True:
         fail_stale(study, 3 * heartbeat)
         counts = trial_counts(study)
-        if counts["done"] >= target and not counts["waiting"]:
+        # others' running trials may still fail, or belong to a killed worker and be retried
+        if counts["done"] >= target and not counts["waiting"] and not counts["running"]:
             break
         reason = stop_reason(space, counts) if not counts["waiting"] else None
         if reason is not None:
@@ -317,7 +318,7 @@ def run_worker(study, space: SearchSpace, *, out_dir: str | os.PathLike | None,
             study.optimize(objective, n_trials=1, catch=(HwcodesignError,),
                            gc_after_trial=False)
             finished += 1
-        else:  # the others' running trials may still fail: wait for them
+        else:  # wait for the others' running trials
             time.sleep(poll_s)
         if space.sampler == "grid" and _grid_exhausted(study, optuna):
             break

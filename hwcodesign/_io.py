@@ -8,8 +8,9 @@ replaced and the link kept.  New files get the mode the umask gives (0666 & ~uma
 replaced file keeps its mode.
 
 YAML is read with ``yaml.safe_load`` semantics (no Python objects) and a bounded cost: at most
-:data:`MAX_YAML_BYTES` of text and :data:`MAX_YAML_NODES` values once its aliases are expanded,
-so that a small file of nested aliases cannot become gigabytes downstream.
+:data:`MAX_YAML_BYTES` of text, and once its aliases are expanded at most
+:data:`MAX_YAML_NODES` values holding at most :data:`MAX_YAML_BYTES` characters of scalars,
+so that a small file of nested aliases cannot become gigabytes (or a 39 MB study) downstream.
 """
 
 from __future__ import annotations
@@ -115,10 +116,13 @@ def parse_yaml(text: str, source: str):
         node = loader.get_single_node()
         if node is None:
             return None
-        size = _expanded_size(node)
-        if size > MAX_YAML_NODES:
+        nodes, chars = _expanded_size(node)
+        if nodes > MAX_YAML_NODES:
             raise ConfigError(f"{source}: its aliases (*name) expand to more than "
                               f"{MAX_YAML_NODES:,} values; write the values out")
+        if chars > MAX_YAML_BYTES:
+            raise ConfigError(f"{source}: its aliases (*name) expand to more than "
+                              f"{MAX_YAML_BYTES:,} characters of text; write the values out")
         return loader.construct_document(node)
     except yaml.YAMLError as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
@@ -127,11 +131,14 @@ def parse_yaml(text: str, source: str):
         loader.dispose()
 
 
-def _expanded_size(root) -> int:
-    """Nodes of the YAML graph ``root`` once every alias is expanded (a node reached twice
-    counts twice), or more than MAX_YAML_NODES as soon as that is certain; a recursive alias
-    counts as too many."""
-    sizes: dict[int, int] = {}
+def _expanded_size(root) -> tuple[int, int]:
+    """(nodes, scalar characters) of the YAML graph ``root`` once every alias is expanded (a
+    node reached twice counts twice), each capped just past its bound; a recursive alias
+    counts as too many nodes."""
+    import yaml
+
+    cap_nodes, cap_chars = MAX_YAML_NODES + 1, MAX_YAML_BYTES + 1
+    sizes: dict[int, tuple[int, int]] = {}
     on_path: set[int] = set()
     stack = [(root, False)]
     while stack:
@@ -139,13 +146,15 @@ def _expanded_size(root) -> int:
         key = id(node)
         if done:
             on_path.discard(key)
-            children = _children(node)
-            sizes[key] = min(MAX_YAML_NODES + 1, 1 + sum(sizes[id(c)] for c in children))
+            children = [sizes[id(c)] for c in _children(node)]
+            own = len(node.value) if isinstance(node, yaml.ScalarNode) else 0
+            sizes[key] = (min(cap_nodes, 1 + sum(n for n, _ in children)),
+                          min(cap_chars, own + sum(c for _, c in children)))
             continue
         if key in sizes:
             continue
         if key in on_path:
-            return MAX_YAML_NODES + 1
+            return cap_nodes, 0
         on_path.add(key)
         stack.append((node, True))
         stack.extend((c, False) for c in _children(node) if id(c) not in sizes)

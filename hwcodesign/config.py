@@ -36,6 +36,7 @@ import math
 import numbers
 import os
 import re
+import reprlib
 from collections.abc import Iterable, Mapping
 from dataclasses import fields
 from typing import Any, ClassVar
@@ -125,10 +126,20 @@ class Constraint:
             return self.coerce(value)
         except Refused:
             raise ConfigError(f"{what}: {name} must be {self.description}, got "
-                              f"{value!r}") from None
+                              f"{_shown(value)}") from None
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.description!r})"
+
+
+def _shown(value, limit: int = 200) -> str:
+    """``repr(value)``, cut to ``limit`` characters: a message must stay one short line even
+    for a value of megabytes."""
+    short = reprlib.Repr()
+    short.maxstring = short.maxother = short.maxlong = limit
+    short.maxlist = short.maxtuple = short.maxdict = short.maxset = 20
+    text = short.repr(value)
+    return text if len(text) <= limit else text[:limit] + "..."
 
 
 _CLOSED = ("both", "left", "right", "neither")

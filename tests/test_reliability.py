@@ -128,3 +128,46 @@ def test_quantizer_and_onnx_exporter_refuse_a_model_made_non_finite_after_loadin
     with pytest.raises(ExportError, match="cascade 1, tree 0, leaf 0"):
         export_ert_onnx(model, tmp_path / "m.onnx")
     assert issubclass(ModelFormatError, HwcodesignError) and ConfigError
+
+
+# ------------------------------------------------------------------ 1. cost bounded: YAML
+@pytest.mark.parametrize("fixture,words", [
+    ("space_alias_bomb.yaml", "more than 100,000 values"),      # 536 bytes: 387 million values
+    ("space_alias_wide.yaml", "more than 4,194,304 characters"),  # 691 bytes: a 33 MB study
+])
+def test_alias_expansions_of_the_probe_are_refused_cheaply(fixture, words, tmp_path, capsys):
+    before = _peak_rss_mb()
+    start = time.monotonic()
+    err = _cli_error(["explore", "--space", str(PROBE / fixture), "--out", str(tmp_path / "o"),
+                      "--workers", "0", "--quiet"], capsys)
+    assert words in err and time.monotonic() - start < 10
+    assert _peak_rss_mb() - before < 100
+    assert not (tmp_path / "o" / "study.db").exists()
+
+
+def test_free_text_is_typed_as_text_and_bounded():
+    import yaml
+
+    from hwcodesign.explore.space import space_from_mapping
+
+    space = space_from_mapping(yaml.safe_load("description: 2024-01-01\n"))  # a date in YAML
+    assert space.description == "2024-01-01" and space.to_dict()["description"] == "2024-01-01"
+    import json
+
+    json.dumps(space.to_dict())   # the study stores it: a date object there was a traceback
+    for bad in ([1, 2], {"a": 1}, "x" * 20_001):
+        with pytest.raises(ConfigError, match="description must be text") as info:
+            space_from_mapping({"description": bad})
+        assert len(str(info.value)) < 400   # the value is cut, not echoed whole
+
+
+def test_grid_sizes_are_bounded_before_any_list_is_made():
+    from hwcodesign.explore.space import space_from_mapping
+
+    with pytest.raises(ConfigError, match="grid values, more than"):
+        space_from_mapping({"sampler": "grid", "train": {"nu": {"low": 0.001, "high": 1.0,
+                                                                 "step": 1e-9}}})
+    with pytest.raises(ConfigError, match="the grid has 120,000 points"):
+        space_from_mapping({"sampler": "grid", "train": {
+            "cascade_depth": {"low": 1, "high": 20}, "tree_depth": [1, 2, 3, 4, 5, 6],
+            "num_trees_per_cascade_level": {"low": 1, "high": 1000}}})

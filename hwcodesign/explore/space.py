@@ -91,6 +91,9 @@ _TOP_KEYS = ("name", "kind", "target", "data", "trials", "sampler", "seed", "obj
              "description")
 _SECTIONS = {"ert": ("train", "quant", "leaf_codebook", "hls"), "cnn": ("cnn",)}
 _STEP = Real(0, None, closed="neither")
+#: most values of one grid dimension, and most points of a whole grid (Optuna lists them all)
+MAX_GRID_VALUES, MAX_GRID_POINTS = 10_000, 100_000
+_DESCRIPTION = String(r"(?s).{0,20000}", description="text of at most 20,000 characters")
 _BUDGET = re.compile(r"^\s*([a-z_0-9]+)\s*(<=|>=|<|>)\s*(\S+)\s*$")
 
 
@@ -120,6 +123,9 @@ class Dimension:
                               "sampler needs choices or a step")
         step = self.step or 1
         count = int(math.floor((self.high - self.low) / step + 1e-9)) + 1
+        if count > MAX_GRID_VALUES:
+            raise ConfigError(f"search space: {self.name} has {count:,} grid values, more than "
+                              f"the {MAX_GRID_VALUES:,} a grid may take per parameter")
         values = [self.low + i * step for i in range(count)]
         return [int(round(v)) for v in values] if self.integer else values
 
@@ -335,16 +341,32 @@ def space_from_mapping(data, source: str = "search space") -> SearchSpace:
         _need(color_by in dims, f"{where}: color_by {color_by!r} is not a parameter of the "
               "space; parameters: " + ", ".join(dims))
     if scalars["sampler"] == "grid":
-        for n in dims:
-            dims[n].grid_values()  # a continuous range cannot be a grid
+        points = math.prod(len(dims[n].grid_values()) for n in dims)  # continuous: refused
+        _need(points <= MAX_GRID_POINTS, f"{where}: the grid has {points:,} points, more than "
+              f"the {MAX_GRID_POINTS:,} a grid sampler may list; use another sampler")
+    description = _free_text(data.get("description"), where)
     raw = {k: copy.deepcopy(v) for k, v in data.items()}
     raw.update({"name": scalars["name"], "kind": kind, **scalars,
                 "objectives": list(objectives), "budgets": [b.text for b in budgets]})
+    if "description" in data:
+        raw["description"] = description
     if kind == "ert":
         raw["data"] = data_cfg
     return SearchSpace(kind=kind, **scalars, data=data_cfg, objectives=list(objectives),
                        budgets=budgets, dimensions=dims, color_by=color_by,
-                       description=str(data.get("description", "")), source=source, raw=raw)
+                       description=description, source=source, raw=raw)
+
+
+def _free_text(value, where: str) -> str:
+    """``description`` as text: a number, date or boolean YAML typed is taken as its text, a
+    list or mapping is refused (aliases in one made gigabytes)."""
+    import datetime
+
+    if value is None:
+        return ""
+    if isinstance(value, bool | int | float | datetime.date):
+        value = str(value)
+    return check_value(where, "description", value, _DESCRIPTION)
 
 
 def _scalars(data, kind: str, where: str) -> dict:

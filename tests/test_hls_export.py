@@ -398,7 +398,8 @@ def test_export_replaces_an_export_and_refuses_other_folders(tmp_path, small_fix
     (out / "gpp_build").mkdir()
     export_hls(small_fixed, out, name="second")
     assert (out / "firmware" / "second.cpp").is_file()
-    assert not (out / "firmware" / "first.cpp").exists() and not (out / "gpp_build").exists()
+    # the earlier export's own files go; the build folder csim made there stays (issue 17)
+    assert not (out / "firmware" / "first.cpp").exists() and (out / "gpp_build").is_dir()
     # a failed re-export keeps the previous one intact
     monkeypatch.setattr(hls_ert, "write_faces", lambda *_: 1 / 0)
     with pytest.raises(ZeroDivisionError):

@@ -171,3 +171,96 @@ def test_grid_sizes_are_bounded_before_any_list_is_made():
         space_from_mapping({"sampler": "grid", "train": {
             "cascade_depth": {"low": 1, "high": 20}, "tree_depth": [1, 2, 3, 4, 5, 6],
             "num_trees_per_cascade_level": {"low": 1, "high": 1000}}})
+
+
+# ------------------------------------------------------------------ 2. no data loss on re-export
+@pytest.fixture(scope="module")
+def small_fixed():
+    from hwcodesign.quantize import quantize_ert
+
+    return quantize_ert(random_model(11, n_landmarks=4, n_cascades=2, n_trees=4, pool_size=9,
+                                     depth=2))
+
+
+def test_re_export_keeps_synthesis_and_build_folders(tmp_path, small_fixed):
+    """Re-exporting deleted the whole folder, the <name>_prj/ of hours of synthesis too."""
+    from test_hls_export import export_hls
+
+    out = export_hls(small_fixed, tmp_path / "proj", name="first")
+    synth = out / "first_prj" / "solution1" / "syn" / "report.rpt"
+    synth.parent.mkdir(parents=True)
+    synth.write_text("hours of synthesis")
+    (out / "gpp_build").mkdir()
+    (out / "gpp_build" / "tb").write_bytes(b"\x7fELF")
+    (out / "vitis_hls.log").write_text("log")
+    export_hls(small_fixed, out, name="second")
+    assert synth.read_text() == "hours of synthesis" and (out / "gpp_build" / "tb").is_file()
+    assert (out / "vitis_hls.log").is_file() and (out / "firmware" / "second.cpp").is_file()
+    assert not (out / "firmware" / "first.cpp").exists()   # the earlier export's own files go
+    assert [p.name for p in tmp_path.iterdir()] == ["proj"]  # nothing left beside it
+
+
+def test_unknown_content_is_refused_without_force_and_kept_with_it(tmp_path, small_fixed):
+    from test_hls_export import export_hls
+
+    from hwcodesign.emit.manifest import forcing
+
+    out = export_hls(small_fixed, tmp_path / "proj", name="k")
+    (out / "NOTES.md").write_text("my notes")
+    (out / "firmware" / "mine.h").write_text("// mine")
+    before = sorted(p.relative_to(out).as_posix() for p in out.rglob("*"))
+    with pytest.raises(ExportError, match=r"did not write \(NOTES.md, firmware/mine.h\)"):
+        export_hls(small_fixed, out, name="k")
+    assert sorted(p.relative_to(out).as_posix() for p in out.rglob("*")) == before
+    with forcing():
+        export_hls(small_fixed, out, name="k")
+    assert (out / "NOTES.md").read_text() == "my notes"
+    assert (out / "firmware" / "mine.h").read_text() == "// mine"
+
+
+def test_a_marker_without_a_valid_manifest_makes_nothing_replaceable(tmp_path, small_fixed,
+                                                                    capsys):
+    """An empty .hwcodesign-export file made any folder replaceable."""
+    from test_hls_export import export_hls
+
+    from hwcodesign.emit import MARKER
+
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "thesis.tex").write_text("years of work")
+    (mine / MARKER).write_text("")
+    with pytest.raises(ExportError, match="no valid export manifest"):
+        export_hls(small_fixed, mine)
+    (mine / MARKER).write_text("This folder was written by hwcodesign.emit.export_hls; ...\n")
+    with pytest.raises(ExportError, match="no valid export manifest"):  # no hwcodesign.yaml
+        export_hls(small_fixed, mine)
+    assert (mine / "thesis.tex").read_text() == "years of work"
+    model = tmp_path / "m.dat"
+    model.write_bytes(encode_dat(random_model(2)))
+    err = _cli_error(["export", "hls", str(model), "--target", "zcu104", "--out", str(mine),
+                      "--force"], capsys)
+    assert "no valid export manifest" in err   # --force does not make a foreign folder ours
+    assert sorted(p.name for p in mine.iterdir()) == [MARKER, "thesis.tex"]
+
+
+def test_a_failed_re_export_puts_back_the_kept_folders(tmp_path, small_fixed, monkeypatch):
+    from test_hls_export import export_hls
+
+    from hwcodesign.emit import manifest
+
+    out = export_hls(small_fixed, tmp_path / "proj", name="f")
+    (out / "f_prj").mkdir()
+    (out / "f_prj" / "x").write_text("synth")
+    real_rename = os.rename
+
+    def rename(src, dst):
+        if Path(dst) == out and ".tmp" in Path(src).name:
+            raise OSError(28, "No space left on device")
+        return real_rename(src, dst)
+
+    monkeypatch.setattr(manifest.os, "rename", rename)
+    with pytest.raises(ExportError, match="No space left"):
+        export_hls(small_fixed, out, name="f")
+    monkeypatch.undo()
+    assert (out / "f_prj" / "x").read_text() == "synth" and (out / "firmware" / "f.cpp").is_file()
+    assert [p.name for p in tmp_path.iterdir()] == ["proj"]

@@ -136,6 +136,24 @@ def _one_kind(args) -> None:
                           "both")
 
 
+def _forced(run):
+    """``run`` under ``--force``: an earlier export's unknown files are kept, not refused
+    (:mod:`hwcodesign.emit.manifest`)."""
+    def forced(args) -> int:
+        from ..emit.manifest import forcing
+
+        with forcing(getattr(args, "force", False)):
+            return run(args)
+
+    return forced
+
+
+def _add_force(p) -> None:
+    p.add_argument("--force", action="store_true",
+                   help="re-export into a folder that holds files the earlier export did not "
+                        "write (they are kept; *_prj/ and gpp_build/ always are)")
+
+
 def _add_hls(sub) -> None:
     p = sub.add_parser("hls", help="Vitis HLS project of the fixed-point ERT kernel (or of a "
                                    "codebook conv layer of a stage-wise checkpoint)")
@@ -156,7 +174,8 @@ def _add_hls(sub) -> None:
                    "Conv2d to export (--quant is then a ConvQuantSpec YAML)")
     p.add_argument("--input-size", metavar="H,W", help="for a checkpoint layer: the input size "
                    "the kernel is built for (default 16,16)")
-    p.set_defaults(func=_run_hls)
+    _add_force(p)
+    p.set_defaults(func=_forced(_run_hls))
 
 
 def _add_onnx(sub) -> None:
@@ -195,7 +214,8 @@ def _add_study(sub) -> None:
                    help="trial number, or best (lowest fixed-point NME within the budgets; "
                         "default)")
     p.add_argument("--out", required=True, metavar="DIR", help="project folder to write")
-    p.set_defaults(func=_run_study)
+    _add_force(p)
+    p.set_defaults(func=_forced(_run_study))
 
 
 class Export(Command):

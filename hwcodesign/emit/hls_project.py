@@ -6,7 +6,6 @@ folder (a temporary folder renamed into place, an earlier export replaced, nothi
 
 from __future__ import annotations
 
-import os
 import re
 import shutil
 import tempfile
@@ -19,9 +18,8 @@ from ..bitwidth import CONTAINER_BITS, container_bits
 from ..config import KERNEL_CLOCK_MHZ, check_value
 from ..errors import ConfigError, ExportError
 from ..resources import bundled
+from .manifest import MARKER, check_replaceable, replace_export  # MARKER: marks an export
 
-#: File that marks a folder as a hwcodesign export (an export may be replaced, nothing else).
-MARKER = ".hwcodesign-export"
 _PART = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$")
 _PLACEHOLDER = re.compile(r"\{\{\s*([A-Za-z_][A-Za-z0-9_]*)\s*\}\}")
 
@@ -186,18 +184,19 @@ def check_target(out: Path) -> None:
         if not (out / MARKER).is_file() and any(out.iterdir()):
             raise ExportError(f"{out} exists and is not a hwcodesign export (no {MARKER}); "
                               "refusing to overwrite it: remove it or choose another folder")
+        check_replaceable(out)  # only what the earlier export's manifest lists is replaced
 
 
 def publish(out: Path, files: dict) -> None:
-    """Write ``files`` into a temporary folder beside ``out`` and rename it into place; an
-    existing export (or empty folder) at ``out`` is replaced, nothing is left behind on error."""
+    """Write ``files`` into a temporary folder beside ``out`` and rename it into place; of an
+    existing export at ``out`` only the files its manifest lists are replaced
+    (:mod:`.manifest`), an empty folder is replaced, nothing is left behind on error."""
     parent = out.parent
     try:
         parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=parent))
     except OSError as exc:
         raise ExportError(f"cannot create the export folder beside {out}: {exc}") from None
-    old = None
     try:
         for rel, content in files.items():
             path = tmp / rel
@@ -207,22 +206,10 @@ def publish(out: Path, files: dict) -> None:
             else:
                 path.write_bytes(content)
         check_target(out)  # again: it may have changed while we were writing
-        if out.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=parent))
-            os.rmdir(old)
-            os.rename(out, old)
-        try:
-            os.rename(tmp, out)
-        except OSError:
-            if old is not None:
-                os.rename(old, out)
-                old = None
-            raise
+        replace_export(tmp, out)
     except OSError as exc:
         shutil.rmtree(tmp, ignore_errors=True)
         raise ExportError(f"cannot write the HLS project {out}: {exc}") from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)

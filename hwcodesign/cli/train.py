@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import fields
 
+from ..errors import ConfigError
 from .base import Command, boolean
 
 
@@ -38,6 +39,10 @@ class Train(Command):
         parser.add_argument("--quiet", action="store_true", help="no progress bars")
         parser.add_argument("--allow-outside", action="store_true",
                             help="allow image paths outside the XML's folder")
+        parser.add_argument("--max-memory", type=float, metavar="GIB", default=None,
+                            help="refuse, before training, options whose estimated memory "
+                                 "(pair CDF, features, split search, leaves) is over this "
+                                 "many GiB (default: 80%% of this machine's memory)")
         defaults = TrainOptions()
         for name in TrainOptions.option_names():
             if name == "progress":
@@ -52,6 +57,7 @@ class Train(Command):
         import resource
         import time
 
+        from .._io import check_writable
         from ..ert import save_dat
         from ..ert.trainer import ERTTrainer, TrainOptions, load_train_config
 
@@ -62,8 +68,12 @@ class Train(Command):
                 options[name] = value
         options.setdefault("progress", not args.quiet)
         trainer = ERTTrainer.from_mapping(options, args.config)
+        check_writable(args.out)  # before the training, not after it
         start = time.perf_counter()
-        model = trainer.fit(args.data, allow_outside=args.allow_outside)
+        if args.max_memory is not None and not 0 < args.max_memory < 1 << 20:
+            raise ConfigError(f"--max-memory must be a number of GiB > 0, got {args.max_memory}")
+        budget = None if args.max_memory is None else int(args.max_memory * (1 << 30))
+        model = trainer.fit(args.data, allow_outside=args.allow_outside, max_memory=budget)
         seconds = time.perf_counter() - start
         save_dat(model, args.out)
         peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

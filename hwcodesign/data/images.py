@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hwcodesign.data.pixel_budget import check_image_budget
 from hwcodesign.errors import ConfigError, DatasetError
 
 __all__ = ["DECODERS", "load_gray", "load_rgb", "to_gray", "to_rgb"]
@@ -57,6 +58,7 @@ def _decode(path: str | os.PathLike) -> np.ndarray:
         raise DatasetError(f"cannot read image {p}: {e.strerror or e}") from None
     if not data:
         raise DatasetError(f"image file is empty: {p}")
+    check_image_budget(data, p)  # pixels from the header, before decoding
     cv2 = _cv2()
     img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
     if img is None:
@@ -101,12 +103,17 @@ def to_gray(image: np.ndarray) -> np.ndarray:
     a = _check_array(image)
     if a.ndim == 2:
         return np.array(a, dtype=np.uint8, copy=True, order="C")
-    c = a[:, :, :3].astype(np.uint16)
-    mean = (c[:, :, 0] + c[:, :, 1] + c[:, :, 2]) // 3
-    if a.shape[2] == 4:
-        alpha = a[:, :, 3].astype(np.uint32)
-        mean = mean.astype(np.uint32) * alpha // 255
-    return np.ascontiguousarray(mean.astype(np.uint8))
+    out = np.empty(a.shape[:2], dtype=np.uint8)
+    rows = max(1, (1 << 20) // max(1, a.shape[1]))  # a block of rows at a time: the wide
+    for r in range(0, a.shape[0], rows):            # temporaries stay ~1 M pixels
+        block = a[r:r + rows]
+        c = block[:, :, :3].astype(np.uint16)
+        mean = (c[:, :, 0] + c[:, :, 1] + c[:, :, 2]) // 3
+        if a.shape[2] == 4:
+            alpha = block[:, :, 3].astype(np.uint32)
+            mean = mean.astype(np.uint32) * alpha // 255
+        out[r:r + rows] = mean
+    return out
 
 
 def to_rgb(image: np.ndarray, *, bgr: bool = False) -> np.ndarray:

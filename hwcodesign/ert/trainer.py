@@ -42,6 +42,7 @@ from ..data import FaceSample, group_by_image, load_gray, load_imglab
 from ..errors import DatasetError
 from .model import Cascade, ERTModel
 from .predictor import FaceBatch
+from .train_budget import check_training_cost
 
 try:
     from . import _native
@@ -87,7 +88,7 @@ class TrainOptions(Config):
         "num_test_splits": Integer(1, 100_000),
         "feature_pool_region_padding": Real(-0.5, None, closed="neither", as_float=True),
         "landmark_relative_padding_mode": Boolean(),
-        "random_seed": AnyOf(Integer(), String()),
+        "random_seed": AnyOf(Integer(0, None), String()),  # numpy refuses negative seeds
         "num_threads": Integer(0, 1024),
         "progress": Boolean(),
     }
@@ -150,10 +151,13 @@ class ERTTrainer:
 
     # ----------------------------------------------------------------------------- fitting
     def fit(self, dataset: str | os.PathLike | Iterable[FaceSample], *,
-            allow_outside: bool = False) -> ERTModel:
+            allow_outside: bool = False, max_memory: int | None = None) -> ERTModel:
         """Train on an imglab XML path or FaceSamples (ignored boxes are skipped);
-        ``allow_outside`` lets the XML name images outside its folder."""
+        ``allow_outside`` lets the XML name images outside its folder.  A run whose estimated
+        memory is over ``max_memory`` bytes (default: 80 % of this machine's) or whose time
+        is over days is refused before it starts (:mod:`.train_budget`)."""
         batch, points = self._load(dataset, allow_outside)
+        check_training_cost(self.options, points.shape[0], points.shape[1], max_memory)
         threads = self.options.num_threads or os.cpu_count() or 1
         with threadpool_limits(limits=threads):  # BLAS threads: the split search's product
             return self._fit(batch, points)
@@ -255,14 +259,25 @@ class ERTTrainer:
                          u[:, 1] * (max_y - min_y) + min_y], axis=1).astype(np.float32)
 
     def _pair_cdf(self, coords: np.ndarray) -> np.ndarray:
-        """Cumulative weights exp(-distance/lambda) over ordered pixel pairs (i != j)."""
+        """Cumulative weights exp(-distance/lambda) over ordered pixel pairs (i != j), built
+        a block of rows at a time: the only P^2 array is the result (the same sums, in the
+        same order, as one cumulative sum over the whole weight matrix)."""
         c = coords.astype(np.float64)
-        dist = np.sqrt(((c[:, None, :] - c[None, :, :]) ** 2).sum(axis=2))
-        w = np.exp(-dist / self.options.lambda_)
-        np.fill_diagonal(w, 0.0)
-        cdf = np.cumsum(w.ravel())
+        p = len(c)
+        cdf = np.empty(p * p, dtype=np.float64)
+        rows = max(1, (1 << 20) // max(1, p))
+        total = 0.0
+        for a in range(0, p, rows):
+            b = min(a + rows, p)
+            dist = np.sqrt(((c[a:b, None, :] - c[None, :, :]) ** 2).sum(axis=2))
+            w = np.exp(-dist / self.options.lambda_)
+            w[np.arange(b - a), np.arange(a, b)] = 0.0
+            flat = w.ravel()
+            flat[0] += total               # carry the running sum into the block
+            np.cumsum(flat, out=cdf[a * p:b * p])
+            total = cdf[b * p - 1]
         if not cdf[-1] > 0:  # every pair infinitely far: fall back to uniform pairs
-            w = 1.0 - np.eye(len(c))
+            w = 1.0 - np.eye(p)
             cdf = np.cumsum(w.ravel())
         return cdf
 

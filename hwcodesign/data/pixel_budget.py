@@ -1,0 +1,52 @@
+"""The cost of an image, bounded before it is decoded.
+
+An image file's header says how many pixels it holds, and a small file can hold very many (a
+730 KB all-zero PNG of 16000 x 16000 pixels cost 3.3 GB to decode and convert).  Before
+decoding, :func:`check_image_budget` refuses a file over :data:`MAX_IMAGE_BYTES` or an image
+whose header gives more than :data:`MAX_IMAGE_PIXELS` pixels (read with Pillow, which parses
+headers without decoding; a format it does not know is left to OpenCV's own limit).
+"""
+
+from __future__ import annotations
+
+import io
+import os
+
+from hwcodesign.errors import DatasetError
+
+#: most pixels an image may have (8192 x 8192: a 64 MB grey image, 256 MB as BGRA)
+MAX_IMAGE_PIXELS = 1 << 26
+#: largest image file read
+MAX_IMAGE_BYTES = 256 << 20
+
+
+def header_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) from an encoded image's header, or None when it cannot be told."""
+    try:
+        import warnings
+
+        from PIL import Image
+    except ImportError:  # pragma: no cover - Pillow comes with matplotlib
+        return None
+    ceiling = Image.MAX_IMAGE_PIXELS
+    try:
+        Image.MAX_IMAGE_PIXELS = None  # Pillow's own bomb check: we judge the size ourselves
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            with Image.open(io.BytesIO(data)) as im:  # parses the header only
+                return int(im.size[0]), int(im.size[1])
+    except Exception:  # not a format Pillow knows: OpenCV decides
+        return None
+    finally:
+        Image.MAX_IMAGE_PIXELS = ceiling
+
+
+def check_image_budget(data: bytes, source: str | os.PathLike) -> None:
+    """DatasetError naming ``source`` when the encoded image ``data`` is over the budget."""
+    if len(data) > MAX_IMAGE_BYTES:
+        raise DatasetError(f"{source}: {len(data):,} bytes, more than the {MAX_IMAGE_BYTES:,} "
+                           "an image file may have")
+    size = header_size(data)
+    if size is not None and size[0] * size[1] > MAX_IMAGE_PIXELS:
+        raise DatasetError(f"{source}: {size[0]:,} x {size[1]:,} pixels, more than the "
+                           f"{MAX_IMAGE_PIXELS:,} an image may have (scale it down first)")

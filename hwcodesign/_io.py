@@ -60,6 +60,13 @@ def _write_target(path: str | os.PathLike) -> Path:
     return target
 
 
+def check_writable(path: str | os.PathLike) -> Path:
+    """The regular file an atomic write to ``path`` will replace, checked now (ExportError for
+    a folder, device, FIFO or socket), so that a long computation does not end in that
+    error."""
+    return _write_target(path)
+
+
 @contextlib.contextmanager
 def atomic_open(path: str | os.PathLike, mode: str = "wb", **kwargs) -> Iterator[IO]:
     """Open a temporary file for writing that replaces ``path`` only if the block succeeds
@@ -127,6 +134,8 @@ def parse_yaml(text: str, source: str):
     except yaml.YAMLError as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise ConfigError(f"{source}: not valid YAML ({first})") from None
+    except RecursionError:  # PyYAML composes nested collections recursively
+        raise ConfigError(f"{source}: its lists or mappings are nested too deeply") from None
     finally:
         loader.dispose()
 

@@ -264,3 +264,227 @@ def test_a_failed_re_export_puts_back_the_kept_folders(tmp_path, small_fixed, mo
     monkeypatch.undo()
     assert (out / "f_prj" / "x").read_text() == "synth" and (out / "firmware" / "f.cpp").is_file()
     assert [p.name for p in tmp_path.iterdir()] == ["proj"]
+
+
+# ------------------------------------------------------------------ 5. clean errors, not tracebacks
+def _model_file(tmp_path) -> Path:
+    path = tmp_path / "m.dat"
+    path.write_bytes(encode_dat(random_model(1)))
+    return path
+
+
+@pytest.fixture
+def faces_xml(dlib_faces) -> Path:
+    return dlib_faces / "training_with_face_landmarks.xml"
+
+
+@pytest.mark.parametrize("argv,words", [
+    (["compress", "digits", "--subspace-dim", "0"], "subspace_dim must be an integer >= 1"),
+    (["compress", "digits", "--subspace-dim", "-8"], "subspace_dim must be an integer >= 1"),
+    (["compress", "digits", "--lr", "nan"], "lr must be a number > 0"),
+    (["compress", "digits", "--seed", "-1"], "seed must be an integer in [0, 4294967296)"),
+    (["compress", "digits", "--ratio", "0.5"], "must be a finite number >= 1"),
+    (["compress", "digits", "--per-layer", "fire*=0"], "must be a finite number >= 1"),
+])
+def test_compress_options_out_of_range_are_refused(argv, words, capsys):
+    assert words in _cli_error(argv + ["--train-epochs", "1", "--quiet"], capsys)
+
+
+def test_unknown_per_layer_patterns_are_refused(capsys):
+    err = _cli_error(["compress", "digits", "--per-layer", "nosuch=4", "--train-epochs", "1",
+                      "--finetune-epochs", "0", "--quiet"], capsys)
+    assert "'nosuch' matches no layer" in err
+
+
+def test_negative_seeds_are_refused(tmp_path, faces_xml, capsys):
+    err = _cli_error(["train", str(faces_xml), "--out", str(tmp_path / "t.dat"),
+                      "--random-seed", "-1"], capsys)
+    assert "random_seed must be an integer >= 0" in err
+    with pytest.raises(SystemExit) as info:  # argparse: a usage error, exit 2
+        main(["export", "onnx", "digits", "--target", "jetson-orin-nano", "--out",
+              str(tmp_path / "d.onnx"), "--seed", "-1"])
+    assert info.value.code == 2 and "--seed" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv,words", [
+    (["export", "onnx", "digits", "--target", "jetson-orin-nano", "--out", "x.onnx",
+      "--batch", "100000"], "--batch: expected a whole number in [1, 256]"),
+    (["data", "distill", "--teacher", "dlib-5", "--images", ".", "--out", "d/x.xml",
+      "--augment", "100000000"], "--augment: expected a whole number in [0, 1,000]"),
+])
+def test_augment_and_batch_have_upper_bounds(argv, words, capsys):
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    assert info.value.code == 2 and words in capsys.readouterr().err
+
+
+def test_huge_and_degenerate_boxes(tmp_path, dlib_faces, capsys):
+    model, image = _model_file(tmp_path), dlib_faces / "2008_001009.jpg"
+    err = _cli_error(["predict", str(model), str(image), "--box", "1,1,1000000000000,5",
+                      "--out", str(tmp_path / "o")], capsys)
+    assert "within +-1,048,576 pixels" in err
+    for box, words in (("1,1,1,1", "is 1x1 pixels"), ("5000,5000,50,50", "lies outside")):
+        assert main(["predict", str(model), str(image), "--box", box,
+                     "--out", str(tmp_path / "o")]) == 0
+        err = capsys.readouterr().err
+        assert err.startswith("hwcodesign: warning: ") and words in err
+
+
+def test_output_paths_that_are_folders_are_refused_before_the_work(tmp_path, faces_xml, capsys):
+    start = time.monotonic()
+    err = _cli_error(["train", str(faces_xml), "--out", str(tmp_path)], capsys)
+    assert "is a folder" in err and time.monotonic() - start < 5   # no training first
+    err = _cli_error(["compress", "digits", "--json", str(tmp_path), "--quiet"], capsys)
+    assert "is a folder" in err
+
+
+@pytest.mark.parametrize("digits", [20, 5000])
+def test_long_numbers_in_imglab_xml_are_dataset_errors(tmp_path, dlib_faces, digits):
+    from hwcodesign.data import load_imglab
+    from hwcodesign.errors import DatasetError
+
+    (tmp_path / "a.jpg").write_bytes((dlib_faces / "2008_001009.jpg").read_bytes())
+    xml = tmp_path / "d.xml"
+    xml.write_text(f"<dataset><images><image file='a.jpg'><box top='{'9' * digits}' left='1' "
+                   "width='10' height='10'/></image></images></dataset>")
+    with pytest.raises(DatasetError, match="not an integer of at most 10 digits") as info:
+        load_imglab(xml)
+    assert len(str(info.value)) < 300
+    xml.write_text("<dataset><images><image file='a.jpg'><box top='1' left='1' "
+                   "width='9999999999' height='10'/></image></images></dataset>")
+    with pytest.raises(DatasetError, match="outside"):
+        load_imglab(xml)
+
+
+def test_an_image_link_leaving_the_dataset_folder_is_refused(tmp_path, dlib_faces):
+    from hwcodesign.data import load_imglab
+    from hwcodesign.errors import DatasetError
+
+    data = tmp_path / "data"
+    data.mkdir()
+    (data / "a.jpg").symlink_to(dlib_faces / "2008_001009.jpg")   # inside by name only
+    xml = data / "d.xml"
+    xml.write_text("<dataset><images><image file='a.jpg'><box top='1' left='1' width='10' "
+                   "height='10'/></image></images></dataset>")
+    with pytest.raises(DatasetError, match="is a link that leaves the dataset folder"):
+        load_imglab(xml)
+    assert len(load_imglab(xml, allow_outside=True)) == 1
+
+
+def test_degenerate_boxes_in_a_dataset_warn(tmp_path, dlib_faces):
+    from hwcodesign.data import load_imglab
+
+    (tmp_path / "a.jpg").write_bytes((dlib_faces / "2008_001009.jpg").read_bytes())
+    xml = tmp_path / "d.xml"
+    xml.write_text("<dataset><images><image file='a.jpg'><box top='1' left='1' width='1' "
+                   "height='0'/></image></images></dataset>")
+    with pytest.warns(UserWarning, match="degenerate box of 1x0 pixels"):
+        load_imglab(xml)
+
+
+# ------------------------------------------------------------------ verify: names, identifiers
+def _ert_project(tmp_path, capsys, *extra) -> Path:
+    out = tmp_path / "prj"
+    assert main(["export", "hls", str(_model_file(tmp_path)), "--target", "zcu104", "--out",
+                 str(out), *extra]) == 0
+    capsys.readouterr()
+    return out
+
+
+def test_a_tampered_identifier_is_refused_before_anything_compiles(tmp_path, capsys):
+    out = _ert_project(tmp_path, capsys)
+    record = out / "hwcodesign.yaml"
+    text = record.read_text()
+    record.write_text(text.replace("identifier: m\n", "identifier: ../../../etc/x\n"))
+    err = _cli_error(["verify", str(out)], capsys)
+    assert "is not a C identifier" in err and not (out / "gpp_build").exists()
+
+
+def test_non_utf8_names_do_not_crash_verify(tmp_path, capsys):
+    out = _ert_project(tmp_path, capsys, "--name", "k\udcff\udcfe")   # argv of bytes ff fe
+    assert main(["verify", str(out)]) == 0
+    capsys.readouterr()
+    odd = tmp_path / "p\udcff"
+    os.rename(out, odd)
+    assert main(["verify", str(odd)]) == 0
+    (odd / "hwcodesign.yaml").write_bytes(b"kind: ert_hls\nidentifier: \xff\xfe\n")
+    assert "not UTF-8" in _cli_error(["verify", str(odd)], capsys)
+
+
+def test_a_custom_target_is_recorded_so_verify_needs_nothing_else(tmp_path, capsys):
+    import shutil
+
+    from hwcodesign.resources import bundled
+
+    board = tmp_path / "my_board.yaml"
+    shutil.copy(Path(bundled("targets")) / "zcu104.yaml", board)
+    board.write_text(board.read_text().replace("bram18: 624", "bram18: 600"))
+    out = _ert_project(tmp_path, capsys, "--target", str(board))
+    board.unlink()                                    # verify elsewhere, without the file
+    assert main(["verify", str(out)]) == 0
+    assert "resources on my_board" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------------ 1. cost bounded: images
+def test_an_image_over_the_pixel_budget_is_refused_from_its_header(tmp_path, capsys):
+    """A 249 KB all-zero PNG of 16000 x 16000 pixels cost 3.3 GB in predict, test and train
+    (7.8 GB and 96 s in data distill)."""
+    from hwcodesign.data import load_gray, to_gray
+    from hwcodesign.errors import DatasetError
+
+    huge = PROBE / "zeros_16000x16000.png"
+    before, start = _peak_rss_mb(), time.monotonic()
+    with pytest.raises(DatasetError, match="16,000 x 16,000 pixels, more than"):
+        load_gray(huge)
+    err = _cli_error(["predict", str(_model_file(tmp_path)), str(huge), "--box", "1,1,50,50",
+                      "--out", str(tmp_path / "o")], capsys)
+    assert "16,000 x 16,000 pixels" in err
+    images = tmp_path / "imgs"
+    images.mkdir()
+    (images / "huge.png").write_bytes(huge.read_bytes())
+    main(["data", "distill", "--teacher", "dlib-5", "--images", str(images),
+          "--out", str(tmp_path / "d" / "data.xml")])
+    assert "16,000 x 16,000 pixels" in capsys.readouterr().err
+    assert _peak_rss_mb() - before < 300 and time.monotonic() - start < 60
+    # the grey conversion works a block of rows at a time, with dlib's rule unchanged
+    rgb = np.random.default_rng(0).integers(0, 256, (3000, 700, 4), dtype=np.uint8)
+    c = rgb[:, :, :3].astype(np.uint32)
+    expected = (((c[:, :, 0] + c[:, :, 1] + c[:, :, 2]) // 3) * rgb[:, :, 3] // 255)
+    assert np.array_equal(to_gray(rgb), expected.astype(np.uint8))
+
+
+# ------------------------------------------------------------------ 1. cost bounded: training
+@pytest.mark.parametrize("options,part", [
+    (["--feature-pool-size", "65535"], "the pair CDF"),                  # 64 GiB before
+    (["--tree-depth", "16", "--num-test-splits", "100000"], "the split search"),   # terabytes
+    (["--cascade-depth", "1000", "--num-trees-per-cascade-level", "100000"], "the leaves"),
+])
+def test_training_over_the_memory_budget_is_refused_before_it_starts(options, part, tmp_path,
+                                                                     faces_xml, capsys):
+    start, before = time.monotonic(), _peak_rss_mb()
+    err = _cli_error(["train", str(faces_xml), "--out", str(tmp_path / "t.dat"),
+                      "--max-memory", "16", *options], capsys)
+    assert "more than the budget of 16.0 GiB (--max-memory)" in err and part in err
+    assert time.monotonic() - start < 30 and _peak_rss_mb() - before < 200
+    assert not (tmp_path / "t.dat").exists()
+
+
+def test_a_run_over_the_time_budget_is_refused(faces_xml):
+    from hwcodesign.ert.train_budget import check_training_cost
+    from hwcodesign.ert.trainer import TrainOptions
+
+    long = TrainOptions(cascade_depth=100, num_trees_per_cascade_level=20000, tree_depth=5,
+                        num_test_splits=2000, oversampling_amount=100)
+    with pytest.raises(ConfigError, match="hours, more than the 72 allowed"):
+        check_training_cost(long, 3000, 68, max_memory=1 << 50)
+    check_training_cost(TrainOptions(), 3000, 68, max_memory=1 << 50)  # dlib's defaults pass
+
+
+def test_the_same_model_for_every_thread_count(faces_xml):
+    """The default --num-threads 0 (all cores) made a seed's model depend on the machine."""
+    from hwcodesign.ert.trainer import ERTTrainer
+
+    options = dict(cascade_depth=2, num_trees_per_cascade_level=6, oversampling_amount=12,
+                   num_test_splits=30, feature_pool_size=150, progress=False)
+    models = {encode_dat(ERTTrainer(num_threads=t, **options).fit(faces_xml)) for t in (1, 3)}
+    assert len(models) == 1

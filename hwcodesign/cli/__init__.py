@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 
 from .. import __version__
 from ..errors import HwcodesignError
@@ -53,13 +54,26 @@ def exit_code(exc: BaseException) -> tuple[int, str]:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line ``argv`` (default ``sys.argv[1:]``); return its exit code."""
+    for stream in (sys.stdout, sys.stderr):  # a path of undecodable bytes is shown escaped
+        if hasattr(stream, "reconfigure"):
+            stream.reconfigure(errors="backslashreplace")
     args = build_parser().parse_args(argv)
     try:
-        return args.func(args)
+        with warnings.catch_warnings():
+            warnings.showwarning = _one_line_warning
+            return args.func(args)
     except (HwcodesignError, KeyboardInterrupt, MemoryError) as exc:
         code, message = exit_code(exc)
         print(message, file=sys.stderr)
         return code
+
+
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Our warnings as ``hwcodesign: warning: ...`` lines; others' with their category."""
+    ours = category is UserWarning
+    text = f"hwcodesign: warning: {message}" if ours else \
+        f"hwcodesign: warning: {category.__name__}: {message}"
+    print(text, file=sys.stderr if file is None else file)
 
 
 if __name__ == "__main__":

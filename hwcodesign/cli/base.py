@@ -40,6 +40,25 @@ def non_negative_int(text: str) -> int:
     return value
 
 
+def int_in(low: int, high: int, why: str = ""):
+    """An argparse type: a whole number in [low, high] (``why`` says what the bound is for)."""
+    from ..config import Integer, check_value
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text[:40]!r}") \
+                from None
+        try:
+            return check_value("option", "value", value, Integer(low, high))
+        except ConfigError:
+            raise argparse.ArgumentTypeError(f"expected a whole number in [{low}, {high:,}]"
+                                             f"{why}, got {text[:40]!r}") from None
+
+    return parse
+
+
 def boolean(text: str) -> bool:
     """An argparse type: true/false, 1/0, yes/no, on/off."""
     if text.lower() in ("true", "1", "yes", "on"):
@@ -51,13 +70,34 @@ def boolean(text: str) -> bool:
 
 def parse_box(text: str) -> tuple[int, int, int, int]:
     """``--box X,Y,W,H`` in whole pixels as an inclusive (left, top, right, bottom) box."""
+    from ..data.imglab import MAX_COORD
+
     try:
         x, y, w, h = (int(v) for v in text.split(","))
     except ValueError:
-        raise ConfigError(f"--box must be x,y,w,h in whole pixels, got {text!r}") from None
+        raise ConfigError(f"--box must be x,y,w,h in whole pixels, got {text[:80]!r}") \
+            from None
     if w < 1 or h < 1:
         raise ConfigError(f"--box width and height must be at least 1, got {text!r}")
+    if max(abs(x), abs(y), w, h) > MAX_COORD:
+        raise ConfigError(f"--box {text!r}: coordinates and sizes must be within "
+                          f"+-{MAX_COORD:,} pixels")
     return (x, y, x + w - 1, y + h - 1)
+
+
+def warn_degenerate_boxes(boxes, image_shape, source: str) -> None:
+    """Warn (one line each) about boxes under 2 pixels wide or high, or wholly outside the
+    image of ``image_shape``: their landmarks are meaningless, not an error."""
+    import warnings
+
+    height, width = image_shape[:2]
+    for i, (left, top, right, bottom) in enumerate(boxes):
+        if min(right - left + 1, bottom - top + 1) < 2:
+            warnings.warn(f"{source}: box {i} is {right - left + 1}x{bottom - top + 1} "
+                          "pixels; its landmarks are meaningless", stacklevel=2)
+        elif right < 0 or bottom < 0 or left >= width or top >= height:
+            warnings.warn(f"{source}: box {i} ({left},{top})-({right},{bottom}) lies outside "
+                          f"the {width}x{height} image", stacklevel=2)
 
 
 def parse_input_size(text: str | None) -> tuple[int, int]:

@@ -92,7 +92,7 @@ class Compress(Command):
     @staticmethod
     def run(args) -> int:
         """Train the model, accelerate it stage-wise, print the table."""
-        from .._io import atomic_write_text
+        from .._io import atomic_write_text, check_writable
         from ..cnn.digits import digits_loaders, evaluate, train_digits_net
         from ..cnn.macs import parse_accelerate_spec
         from ..cnn.stagewise import StagewiseCompressor
@@ -104,6 +104,9 @@ class Compress(Command):
         if args.per_layer:
             ratio = {"*": args.ratio, **parse_accelerate_spec(args.per_layer)}
         stages = parse_stages(args.stages)
+        for path in (args.json, args.plot):  # before the training, not after it
+            if path:
+                check_writable(path)
         kwargs = {}
         if args.method == "dl":
             kwargs = {"c": args.c, "alpha": args.alpha}

@@ -3,7 +3,7 @@ teacher model, as an imglab XML dataset)."""
 
 from __future__ import annotations
 
-from .base import Command, non_negative_int
+from .base import Command, int_in, non_negative_int
 
 
 def _add_distill(sub) -> None:
@@ -20,7 +20,8 @@ def _add_distill(sub) -> None:
                         "<XML stem>_images/ beside it")
     p.add_argument("--detector", choices=DETECTORS, default="auto",
                    help="face detector (auto: hog if dlib is installed, else haar)")
-    p.add_argument("--augment", type=non_negative_int, default=0, metavar="N",
+    p.add_argument("--augment", type=int_in(0, 1000, " (variants per image)"), default=0,
+                   metavar="N",
                    help="augmented variants per image (flip, rotation, scale, brightness; "
                         "default 0)")
     p.add_argument("--seed", type=non_negative_int, default=0,

@@ -11,7 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import ConfigError
-from .base import MODEL_HELP, Command, fpga_target, parse_input_size
+from .base import MODEL_HELP, Command, fpga_target, int_in, parse_input_size
 
 
 def _run_hls(args) -> int:
@@ -197,8 +197,10 @@ def _add_onnx(sub) -> None:
                    "(N, C, H, W) or 'digits'")
     p.add_argument("--input-shape", metavar="C,H,W", help="one sample's input shape (default: "
                    "the model's)")
-    p.add_argument("--batch", type=int, default=1, help="static batch size (default 1)")
-    p.add_argument("--seed", type=int, default=0, help="weights seed of random zoo models")
+    p.add_argument("--batch", type=int_in(1, 256, " (a static batch)"), default=1,
+                   help="static batch size, 1-256 (default 1)")
+    p.add_argument("--seed", type=int_in(0, 2**32 - 1), default=0,
+                   help="weights seed of random zoo models")
     p.add_argument("--opset", type=int, default=17, help="ONNX opset (ERT models)")
     p.add_argument("--fixed", action="store_true", help="ERT: export the fixed-point model")
     p.add_argument("--quant", metavar="YAML", help="ERT: quantization spec for --fixed")

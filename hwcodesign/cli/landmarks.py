@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError, DatasetError, HwcodesignError
-from .base import MODEL_HELP, Command, parse_box
+from .base import MODEL_HELP, Command, parse_box, warn_degenerate_boxes
 
 _DETECTOR_HELP = ("face detector when no --box is given (auto: hog if dlib is installed, else "
                   "haar)")
@@ -93,6 +93,7 @@ def predict_to_files(model: str, image: Path, boxes_arg, detector: str, out_dir:
     if boxes_arg:
         boxes = np.array(boxes_arg, dtype=np.int64)
         how = "given"
+        warn_degenerate_boxes(boxes, gray.shape, str(image))
     else:
         boxes = detect_faces(gray, detector, source=str(image))
         how = detector

@@ -32,6 +32,7 @@ import torch
 from torch import nn
 
 from .._io import atomic_write_bytes, atomic_write_text
+from ..config import Integer, Real, check_value
 from ..errors import ConfigError, ModelFormatError
 from .codebooks import Codebook, CodebookParams, select_parameters
 from .layers import (
@@ -39,7 +40,7 @@ from .layers import (
     codebook_class,
     replace_module,
 )
-from .macs import layer_table
+from .macs import _check_rho, layer_table
 
 __all__ = ["StageRow", "StageReport", "StagewiseCompressor", "model_macs", "default_stages",
            "plot_reports", "read_checkpoint", "checkpoint_codebook",
@@ -260,9 +261,12 @@ class StagewiseCompressor:
         if isinstance(ratio, Mapping):
             if not ratio:
                 raise ConfigError("empty per-layer ratio dict")
-            self.ratio = {str(k): float(v) for k, v in ratio.items()}
+            self.ratio = {str(k): _check_rho(str(k), v) for k, v in ratio.items()}
         else:
-            self.ratio = float(ratio)
+            self.ratio = _check_rho("every layer", ratio)
+        subspace_dim = check_value("compress", "subspace_dim", subspace_dim, Integer(1, None))
+        lr = check_value("compress", "lr", lr, Real(0, None, closed="neither"))
+        seed = check_value("compress", "seed", seed, Integer(0, 2**32, closed="left"))
         if isinstance(finetune_epochs, bool) or not isinstance(finetune_epochs, int) \
                 or finetune_epochs < 0:
             raise ConfigError(f"finetune_epochs must be an integer >= 0, got {finetune_epochs!r}")
@@ -303,8 +307,20 @@ class StagewiseCompressor:
         if self.progress:
             print(msg, file=sys.stderr, flush=True)
 
+    def _check_patterns(self, model: nn.Module) -> None:
+        if not isinstance(self.ratio, dict):
+            return
+        names = [n for n, mod in model.named_modules() if codebook_class(mod)]
+        for key in self.ratio:
+            if key != "*" and not any(fnmatch.fnmatchcase(n, key) for n in names):
+                raise ConfigError(f"per-layer ratio {key!r} matches no layer of the model "
+                                  f"(layers: {', '.join(names[:12])}"
+                                  f"{', ...' if len(names) > 12 else ''})")
+
     def resolve_stages(self, model: nn.Module, stages) -> tuple[list[list[str]], dict[str, str]]:
-        """Validate ``stages`` (or build the default); ConfigError naming any bad entry."""
+        """Validate ``stages`` (or build the default); ConfigError naming any bad entry, or a
+        per-layer pattern that matches no layer of ``model``."""
+        self._check_patterns(model)
         if stages is None:
             stages, skipped = default_stages(model, self.subspace_dim,
                                              params_check=self._params)

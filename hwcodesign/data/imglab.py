@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 import re
+import warnings
 from collections.abc import Iterable
 from pathlib import Path, PurePosixPath
 from xml.parsers import expat
@@ -26,7 +27,9 @@ from hwcodesign.errors import DatasetError
 
 __all__ = ["load_imglab", "save_imglab"]
 
-_INT_RE = re.compile(r"\s*[+-]?\d+\s*\Z")
+_INT_RE = re.compile(r"\s*[+-]?\d{1,10}\s*\Z")  # 20 or 5000 digits: refused, not parsed
+#: largest coordinate or size a box or part may have (pixels)
+MAX_COORD = 1 << 20
 
 
 class _Node:
@@ -97,8 +100,14 @@ def _int_attr(node: _Node, name: str, where: str) -> int:
     if value is None:
         raise DatasetError(f"{where}: missing attribute '{name}'")
     if not _INT_RE.match(value):
-        raise DatasetError(f"{where}: attribute {name}={value!r} is not an integer")
-    return int(value)
+        shown = value if len(value) <= 40 else value[:40] + "..."
+        raise DatasetError(f"{where}: attribute {name}={shown!r} is not an integer of at most "
+                           "10 digits")
+    number = int(value)
+    if abs(number) > MAX_COORD:
+        raise DatasetError(f"{where}: attribute {name}={number} is outside +-{MAX_COORD:,} "
+                           "pixels")
+    return number
 
 
 def _resolve_image(xml_dir: Path, file_attr: str, where: str, allow_outside: bool) -> Path:
@@ -117,6 +126,11 @@ def _resolve_image(xml_dir: Path, file_attr: str, where: str, allow_outside: boo
     path = Path(os.path.normpath(xml_dir / rel))
     if not path.is_file():
         raise DatasetError(f"{where}: image file not found: {path}")
+    real, real_dir = os.path.realpath(path), os.path.realpath(xml_dir)
+    if not allow_outside and os.path.commonpath([real, real_dir]) != real_dir:
+        raise DatasetError(f"{where}: image path {file_attr!r} is a link that leaves the "
+                           f"dataset folder {xml_dir} (to {real}; pass allow_outside=True to "
+                           "accept it)")
     return path
 
 
@@ -169,6 +183,9 @@ def load_imglab(
                 )
                 if width < 0 or height < 0:
                     raise DatasetError(f"{where}: negative width or height ({width}x{height})")
+                if min(width, height) < 2 and box.attrs.get("ignore", "0").strip() != "1":
+                    warnings.warn(f"{where}: degenerate box of {width}x{height} pixels (its "
+                                  "landmarks and errors are meaningless)", stacklevel=2)
                 ignore_attr = box.attrs.get("ignore", "0").strip()
                 if ignore_attr not in ("0", "1"):
                     raise DatasetError(f"{where}: attribute ignore={ignore_attr!r} must be 0 or 1")

@@ -19,6 +19,7 @@ from ..emit.hls_ert import export_hls
 from ..emit.tb_data import default_tb_faces
 from ..quantize import FixedERT
 from ..verify.ert_emulator import Counters, emulate
+from ..verify.project_record import target_record
 
 __all__ = ["export_ert_project", "export_verified", "load_tb_faces"]
 
@@ -40,7 +41,7 @@ def export_verified(fixed: FixedERT, out_dir: str | os.PathLike, *, target, desi
         fixed, out_dir, name=name, trees_in_parallel=design.trees_in_parallel,
         leaf_storage=est.leaf_storage, ap_types=ap_types, part=target.part,
         clock_mhz=float(design.clock_mhz or target.clock_mhz), tb_faces=faces, expected=expected,
-        extra_config={"target": {"name": target.name},
+        extra_config={"target": target_record(target),
                       "design_estimated": design.to_dict(),
                       "emulator_counts_per_face": counters.per_face(),
                       "estimate": est.to_dict(),

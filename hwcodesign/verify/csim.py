@@ -72,21 +72,9 @@ def find_ap_types() -> Path | None:
 def read_project(project_dir, kind: str, what: str) -> tuple[Path, dict]:
     """(root, parsed hwcodesign.yaml) of an exported project of ``kind`` (``ert_hls``,
     ``conv_hls``) with a string ``identifier``; VerifyError naming the file otherwise."""
-    import yaml
+    from .project_record import read_record
 
-    root = Path(project_dir)
-    path = root / "hwcodesign.yaml"
-    try:
-        config = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError:
-        raise VerifyError(f"{root} is not an exported HLS project (no readable "
-                          "hwcodesign.yaml)") from None
-    except yaml.YAMLError as exc:
-        raise VerifyError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
-    if not isinstance(config, dict) or config.get("kind") != kind \
-            or not isinstance(config.get("identifier"), str):
-        raise VerifyError(f"{path}: not {what} written by hwcodesign export (kind: {kind})")
-    return root, config
+    return read_record(project_dir, kind, what)  # bounded, identifier checked for every kind
 
 
 def _project(project_dir) -> tuple[Path, dict]:
@@ -105,7 +93,7 @@ def _include_flags(config: dict, ap_types_include) -> list[str]:
 
 
 def _digest(paths, cmd) -> str:
-    h = hashlib.sha256(" ".join(cmd).encode())
+    h = hashlib.sha256(" ".join(cmd).encode("utf-8", "surrogateescape"))
     for p in paths:
         h.update(Path(p).read_bytes())
     for header in sorted(set(Path(p).parent for p in paths)):
@@ -124,7 +112,8 @@ def _compile(sources, output: Path, flags: list[str], what: str) -> Path:
         return output  # already built from the same sources with the same command
     output.parent.mkdir(parents=True, exist_ok=True)
     try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
+        proc = subprocess.run(cmd, capture_output=True, text=True, errors="replace",
+                              timeout=1800)
     except subprocess.TimeoutExpired:
         raise VerifyError(f"compiling the {what} took longer than 30 minutes") from None
     if proc.returncode != 0:
@@ -216,8 +205,8 @@ def execute_testbench(exe: Path, tb_data: Path, timeout_s: float):
     out_file = exe.with_name(exe.name + ".output.bin")
     out_file.unlink(missing_ok=True)
     try:
-        proc = subprocess.run([str(exe), str(tb_data), str(out_file)],
-                              capture_output=True, text=True, timeout=timeout_s)
+        proc = subprocess.run([str(exe), str(tb_data), str(out_file)], capture_output=True,
+                              text=True, errors="replace", timeout=timeout_s)
     except subprocess.TimeoutExpired:
         raise VerifyError(f"the testbench {exe} ran longer than {timeout_s:g} s") from None
     except OSError as exc:

@@ -15,10 +15,11 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from ..cost import HLSDesign, ModelDims, Widths, estimate, load_target
+from ..cost import HLSDesign, ModelDims, Widths, estimate
 from ..errors import VerifyError
 from ..quantize import QuantSpec
 from .csim import find_ap_types, read_project, run_testbench
+from .project_record import recorded_target
 from .report import Check, VerifyReport
 
 MAC_KEYS = ("transform_macs", "feature_macs", "output_macs", "decode_macs")
@@ -35,7 +36,7 @@ def verify_ert_project(project_dir: str | os.PathLike, *, target: str | None = N
     try:
         model, design_cfg = config["model"], config["design"]
         spec = QuantSpec.from_mapping(config["quant_spec"], f"{root}/hwcodesign.yaml")
-        target = load_target(target or config["target"]["name"])
+        target = recorded_target(config, target)  # a custom target is in the record
         clock = config["target"].get("clock_mhz")
         dims = ModelDims(model["landmarks"], list(zip(model["trees"], model["depths"],
                                                       model["feature_pool_sizes"])),

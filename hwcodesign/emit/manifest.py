@@ -4,9 +4,10 @@ An export folder holds the marker file ``.hwcodesign-export`` (its text names th
 and ``hwcodesign.yaml``, whose ``files`` section records the kernel, header, data, testbench,
 test data folder and build script it wrote.  Together they are the export's manifest: the
 files it owns are the marker, ``hwcodesign.yaml``, ``README.md``, ``explore_trial.json``, the
-shared headers it copies into ``firmware/``, each file ``files`` names and every file of a
-folder ``files`` names.  (The manifest is read from these, not kept as a list inside the
-marker: the marker's bytes are part of every export's golden hashes.)
+shared headers it copies into ``firmware/``, the host program ``host/<identifier>_host.cpp``,
+each file ``files`` names and every file of a folder ``files`` names.  (The manifest is read
+from these, not kept as a list inside the marker: the marker's bytes are part of every
+export's golden hashes.)
 
 A new export replaces exactly the files the earlier one owns.  What the tools build inside
 the folder survives: ``<name>_prj/`` (``vitis_hls -f build.tcl``), ``gpp_build/``
@@ -52,10 +53,19 @@ def forcing(force: bool = True) -> Iterator[None]:
 
 
 def _shared_headers() -> set[str]:
+    """The headers exports copy unchanged into ``firmware/``: the shared ones and the ERT
+    kernel's (``hls_kernels/*.h``, ``hls_kernels/ert/*.h``)."""
     from ..resources import bundled
 
-    root = bundled("hls_kernels")
-    return {f"firmware/{p.name}" for p in Path(root).glob("*.h")}
+    root = Path(bundled("hls_kernels"))
+    return {f"firmware/{p.name}" for p in [*root.glob("*.h"), *(root / "ert").glob("*.h")]}
+
+
+def _generated_unlisted(record: dict) -> set[str]:
+    """Files an export writes that its ``files`` section does not name: the vitis flow's
+    host program ``host/<identifier>_host.cpp``."""
+    ident = record.get("identifier")
+    return {f"host/{ident}_host.cpp"} if isinstance(ident, str) else set()
 
 
 def owned_files(out: Path) -> set[str]:
@@ -80,7 +90,7 @@ def owned_files(out: Path) -> set[str]:
     if not isinstance(files, dict) or not all(isinstance(v, str) for v in files.values()):
         raise ExportError(f"{invalid} (hwcodesign.yaml has no 'files' section); refusing to "
                           "replace it")
-    owned = set(_ALWAYS_OWNED) | _shared_headers()
+    owned = set(_ALWAYS_OWNED) | _shared_headers() | _generated_unlisted(record)
     root = out.resolve()
     for rel in files.values():
         path = (out / rel).resolve()

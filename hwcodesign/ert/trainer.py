@@ -20,8 +20,13 @@ The algorithm, with dlib's options and defaults (:class:`TrainOptions`):
    missing from a sample's annotation count neither in the sums nor in the means), which is
    then added to those samples' current shapes.
 
-The split search for all candidate splits of a node is one matrix product of the go-left masks
-with the residuals (BLAS, all cores); pixel values are uint8, never float copies of images.
+The split search adds, per node and candidate, the residuals of the node's samples that go left,
+sample by sample in increasing sample order as dlib does.  A whole tree is grown in one call of
+the compiled helper ``_train`` (``_train.c``: its own threads take small units of work from a
+counter and sleep between passes, so a busy core slows it by its share only); the numpy twin
+grows it level by level with the same sums and scores, bit for bit.  No BLAS product is in the
+loop: the model depends neither on BLAS's thread scheduling nor on the thread count.  Pixel
+values are uint8, never float copies of images.
 """
 
 from __future__ import annotations
@@ -48,6 +53,10 @@ try:
     from . import _native
 except ImportError:  # pragma: no cover - only without a C compiler at install time
     _native = None
+try:
+    from . import _train
+except ImportError:  # pragma: no cover - only without a C compiler at install time
+    _train = None
 
 
 @dataclass
@@ -158,9 +167,13 @@ class ERTTrainer:
         is over days is refused before it starts (:mod:`.train_budget`)."""
         batch, points = self._load(dataset, allow_outside)
         check_training_cost(self.options, points.shape[0], points.shape[1], max_memory)
-        threads = self.options.num_threads or os.cpu_count() or 1
-        with threadpool_limits(limits=threads):  # BLAS threads: the split search's product
+        with threadpool_limits(limits=1):  # no BLAS threads: the split search has its own
             return self._fit(batch, points)
+
+    @property
+    def threads(self) -> int:
+        """Threads of the split search (``num_threads``, 0 = every core)."""
+        return self.options.num_threads or os.cpu_count() or 1
 
     def _fit(self, faces: FaceBatch, points: np.ndarray) -> ERTModel:
         o = self.options
@@ -183,7 +196,7 @@ class ERTTrainer:
         state = _State(target_faces[face_of].reshape(-1, n2),
                        self._initial_shapes(rng, mean, target_faces, present_faces, face_of, r)
                        .reshape(-1, n2),
-                       np.repeat(present_faces[face_of], 2, axis=1))
+                       np.repeat(present_faces[face_of], 2, axis=1), self.threads)
         pool_region = self._pool_region(mean)
         progress = _Progress(o.progress, o.cascade_depth, o.num_trees_per_cascade_level)
         cascades = []
@@ -281,125 +294,139 @@ class ERTTrainer:
             cdf = np.cumsum(w.ravel())
         return cdf
 
-    def _draw_splits(self, rng, pair_cdf, count):
-        p = self.options.feature_pool_size
-        pairs = np.searchsorted(pair_cdf, rng.random(count) * pair_cdf[-1], side="right")
-        pairs = np.minimum(pairs, p * p - 1)
-        thresh = ((rng.random(count) * 256 - 128) / 2).astype(np.float32)
-        return pairs // p, pairs % p, thresh
-
     def _fit_tree(self, rng, feat, state: _State, pair_cdf):
         """Grow one tree on the residuals and apply its leaves to the samples' shapes; return
         (split_idx (S, 2), split_thresh (S,), leaves (L, 2N)).  The tree is grown breadth
-        first, every node of a level searched in one pass over the samples."""
+        first, every node of a level searched in one pass over the samples: in one compiled
+        call for the whole tree, or level by level in numpy (the same bits)."""
         o = self.options
         depth, k = o.tree_depth, o.num_test_splits
-        n_samples, dim = state.resid.shape
-        node_of = np.zeros(n_samples, dtype=np.intp)               # node within its level
-        split_idx, split_thresh = [], []
-        for level in range(depth):
-            nodes = 2 ** level
-            at = np.arange(nodes)
-            i1, i2, th = (a.reshape(nodes, k) for a in self._draw_splits(rng, pair_cdf,
-                                                                          nodes * k))
-            left_sum, left_n, node_sum, node_n = state.scan(feat, node_of, i1, i2, th)
-            left_sum = left_sum.astype(np.float64)
-            right_n = node_n[:, None] - left_n
-            right_sum = node_sum.astype(np.float64)[:, None, :] - left_sum
-            with np.errstate(divide="ignore", invalid="ignore"):
-                score = np.where((left_n > 0) & (right_n > 0),
-                                 (left_sum ** 2).sum(axis=2) / left_n
-                                 + (right_sum ** 2).sum(axis=2) / right_n, -1.0)
-            best = np.argmax(score, axis=1)                        # the first best, as dlib
-            b1, b2, bt = i1[at, best], i2[at, best], th[at, best]
-            split_idx.append(np.stack([b1, b2], axis=1))
-            split_thresh.append(bt)
-            rows = np.arange(n_samples)
-            go_left = (feat[rows, b1[node_of]].astype(np.int16) - feat[rows, b2[node_of]]
-                       > bt[node_of])
-            node_of = 2 * node_of + (~go_left)
-        # children of the last level: left = the chosen split's left sum, right = the rest
-        sums = np.stack([left_sum[at, best], right_sum[at, best]], axis=1).reshape(2 * nodes, -1)
-        counts = np.stack([left_n[at, best], right_n[at, best]], axis=1).reshape(-1, 1)
-        leaves = state.leaf_values(node_of, sums, counts, o.nu)
-        state.apply_leaves(node_of, leaves)
-        return (np.concatenate(split_idx).astype(np.int64),
-                np.concatenate(split_thresh).astype(np.float32), leaves)
+        i1, i2, th = self._draw_tree(rng, pair_cdf, depth, k)
+        n_leaves, dim = 2 ** depth, state.resid.shape[1]
+        if _train is not None:
+            best = np.empty(n_leaves - 1, dtype=np.int64)
+            leaf_of = np.empty(state.resid.shape[0], dtype=np.intp)
+            sums = np.empty((n_leaves, dim), dtype=np.float64)
+            counts = np.empty(n_leaves, dtype=np.int64)
+            leaves = np.empty((n_leaves, dim), dtype=np.float32)
+            # with every coordinate present the leaves are fitted and applied in C too
+            nu = o.nu if state.all_present else -1.0
+            _train.grow_tree(feat, state.resid, i1, i2, th, depth, state.threads, nu, best,
+                             leaf_of, sums, counts, leaves)
+        else:
+            best, leaf_of, sums, counts = _grow_tree_numpy(feat, state, i1, i2, th, depth)
+        if _train is None or not state.all_present:
+            leaves = state.leaf_values(leaf_of, sums, counts[:, None], o.nu)
+            state.apply_leaves(leaf_of, leaves)
+        at = np.arange(len(best))
+        return (np.stack([i1[at, best], i2[at, best]], axis=1).astype(np.int64),
+                th[at, best], leaves)
+
+    def _draw_tree(self, rng, pair_cdf, depth: int, k: int):
+        """Every node's ``k`` candidates (i1, i2 intp and th float32, (2^depth - 1, k),
+        breadth first), per level the pairs' uniforms, then the thresholds' (a pair with probability
+        proportional to its weight in ``pair_cdf``, a threshold uniform in [-64, 64))."""
+        p = self.options.feature_pool_size
+        n = (2 ** depth - 1) * k
+        u = rng.random(2 * n)
+        ends = np.cumsum([0] + [(2 ** level) * k for level in range(depth)])
+        pair_u = np.concatenate([u[2 * a:a + b] for a, b in zip(ends[:-1], ends[1:])])
+        thresh_u = np.concatenate([u[a + b:2 * b] for a, b in zip(ends[:-1], ends[1:])])
+        pairs = np.searchsorted(pair_cdf, pair_u * pair_cdf[-1], side="right")
+        pairs = np.minimum(pairs, p * p - 1)
+        thresh = ((thresh_u * 256 - 128) / 2).astype(np.float32)
+        return ((pairs // p).astype(np.intp).reshape(-1, k),
+                (pairs % p).astype(np.intp).reshape(-1, k), thresh.reshape(-1, k))
+
+
+def _grow_tree_numpy(feat, state: _State, i1, i2, th, depth: int):
+    """The numpy twin of ``_train.grow_tree``: (best candidate per node, each sample's leaf,
+    leaf sums (L, D) float64, leaf counts (L,)).  Square sums are added in coordinate order
+    (cumsum), as the C code adds them."""
+    n_samples = state.resid.shape[0]
+    rows = np.arange(n_samples)
+    node_of = np.zeros(n_samples, dtype=np.intp)               # node within its level
+    best_all = []
+    for level in range(depth):
+        nodes, first = 2 ** level, 2 ** level - 1
+        c1, c2, ct = i1[first:first + nodes], i2[first:first + nodes], th[first:first + nodes]
+        left_sum, left_n, node_sum, node_n = state.scan(feat, node_of, c1, c2, ct)
+        left_sum = left_sum.astype(np.float64)
+        right_n = node_n[:, None] - left_n
+        right_sum = node_sum.astype(np.float64)[:, None, :] - left_sum
+        with np.errstate(divide="ignore", invalid="ignore"):
+            score = np.where((left_n > 0) & (right_n > 0),
+                             np.cumsum(left_sum ** 2, axis=2)[..., -1] / left_n
+                             + np.cumsum(right_sum ** 2, axis=2)[..., -1] / right_n, -1.0)
+        best = np.argmax(score, axis=1)                        # the first best, as dlib
+        best_all.append(best)
+        at = np.arange(nodes)
+        b1, b2, bt = c1[at, best], c2[at, best], ct[at, best]
+        go_left = (feat[rows, b1[node_of]].astype(np.int16) - feat[rows, b2[node_of]]
+                   > bt[node_of])
+        node_of = 2 * node_of + (~go_left)
+    # children of the last level: left = the chosen split's left sum, right = the rest
+    sums = np.stack([left_sum[at, best], right_sum[at, best]], axis=1).reshape(2 * nodes, -1)
+    counts = np.stack([left_n[at, best], right_n[at, best]], axis=1).reshape(-1)
+    return np.concatenate(best_all), node_of, sums, counts
 
 
 class _State:
     """The samples during training and the two inner loops over them (compiled, with numpy
-    twins): candidate-split sums and leaf fitting.
+    twins that give the same bits): candidate-split sums and leaf fitting.
 
     A sample's shape is kept implicitly as ``target - resid``, so that only two float arrays
     per sample exist.  Where an annotation lacks a coordinate, ``target`` is made to follow the
     shape and ``resid`` stays zero: missing landmarks are never learned.
     """
 
-    MASK_FLOATS = 1 << 20  # 4 MB of split mask at a time
-
-    def __init__(self, target, current, present):
+    def __init__(self, target, current, present, threads: int = 1):
         """``target`` and ``current`` (S, D) float32; ``current`` is taken over as the
-        residual buffer.  ``present`` (S, D) bool."""
+        residual buffer.  ``present`` (S, D) bool; ``threads`` of the split search."""
         self.present = np.ascontiguousarray(present, dtype=np.uint8)
         self.target = np.ascontiguousarray(target, dtype=np.float32)
         np.copyto(self.target, current, where=~present)
         self.resid = np.ascontiguousarray(current, dtype=np.float32)
         np.subtract(self.target, self.resid, out=self.resid)
         self.all_present = bool(self.present.all())
+        self.threads = int(threads)
 
     def current(self, rows) -> np.ndarray:
         """The current shapes (len(rows), D) of the given samples."""
         return self.target[rows] - self.resid[rows]
 
     def scan(self, feat, node_of, i1, i2, th):
-        """Per node and candidate: left residual sums (nodes, k, D) and counts; per node:
-        residual sums (nodes, D) and sample counts.
+        """Per node and candidate: left residual sums (nodes, k, D) float32 and counts; per
+        node: residual sums (nodes, D) and sample counts.
 
-        One matrix product does it all: ``mask.T @ resid`` where row s of ``mask`` holds the
-        go-left indicators of the candidates of sample s's node (and a 1 for membership) and
-        zeros elsewhere -- BLAS runs it on every core far faster than row-by-row additions.
+        Each sum adds the node's samples in increasing sample order (float32), compiled or in
+        numpy: the same bits either way, for any thread count.
         """
         nodes, k = i1.shape
-        cols = nodes * (k + 1)
         i1 = np.ascontiguousarray(i1, dtype=np.intp)
         i2 = np.ascontiguousarray(i2, dtype=np.intp)
         th = np.ascontiguousarray(th, dtype=np.float32)
-        sums = np.zeros((cols, self.resid.shape[1]), dtype=np.float32)
-        counts = np.zeros(cols, dtype=np.int64)
-        chunk_counts = np.empty(cols, dtype=np.int64)
-        # the mask is built a block of samples at a time, to bound its memory
-        block = max(1, min(len(node_of), self.MASK_FLOATS // cols))
-        mask = np.empty((block, cols), dtype=np.float32)
-        for a in range(0, len(node_of), block):
-            b = min(a + block, len(node_of))
-            m = mask[:b - a]
-            self._fill_mask(feat[a:b], node_of[a:b], i1, i2, th, k, m, chunk_counts)
-            sums += m.T @ self.resid[a:b]
-            counts += chunk_counts
-        sums = sums.reshape(nodes, k + 1, -1)
-        counts = counts.reshape(nodes, k + 1)
+        order = np.argsort(node_of, kind="stable").astype(np.intp)
+        starts = np.zeros(nodes + 1, dtype=np.intp)
+        np.cumsum(np.bincount(node_of, minlength=nodes), out=starts[1:])
+        sums = np.empty((nodes, k + 1, self.resid.shape[1]), dtype=np.float32)
+        counts = np.empty((nodes, k + 1), dtype=np.int64)
+        if _train is not None:
+            _train.split_sums(feat, order, starts, i1, i2, th, self.resid, sums, counts,
+                              self.threads)
+        else:
+            _split_sums_numpy(feat, order, starts, i1, i2, th, self.resid, sums, counts)
         return sums[:, :k], counts[:, :k], sums[:, k], counts[:, k]
-
-    @staticmethod
-    def _fill_mask(feat, node_of, i1, i2, th, k, mask, counts) -> None:
-        if _native is not None:
-            _native.split_mask(feat, node_of, i1, i2, th, k, mask, counts)
-            return
-        rows = np.arange(len(node_of))[:, None]
-        go = feat[rows, i1[node_of]].astype(np.int16) - feat[rows, i2[node_of]] > th[node_of]
-        mask[:] = 0
-        cols = node_of[:, None] * (k + 1) + np.arange(k + 1)
-        mask[rows, cols] = np.concatenate([go, np.ones((len(node_of), 1), bool)], axis=1)
-        counts[:] = mask.sum(axis=0)
 
     def leaf_values(self, leaf_of, sums, counts, nu) -> np.ndarray:
         """nu * mean residual of each leaf's samples, per coordinate over the samples that have
         it (0 for an empty leaf), float32 (L, D)."""
         if not self.all_present:  # count, per coordinate, the samples that have it
-            member = np.zeros((len(leaf_of), len(sums)), dtype=np.float32)
-            member[np.arange(len(leaf_of)), leaf_of] = 1
-            counts = member.T @ self.present.astype(np.float32)
+            order = np.argsort(leaf_of, kind="stable")
+            ends = np.cumsum(np.bincount(leaf_of, minlength=len(sums)))
+            running = np.zeros((len(leaf_of) + 1, self.present.shape[1]), dtype=np.int64)
+            np.cumsum(self.present[order], axis=0, out=running[1:])
+            counts = running[ends] - running[np.concatenate([[0], ends[:-1]])]
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.where(counts > 0, nu * sums / counts, 0).astype(np.float32)
 
@@ -413,6 +440,23 @@ class _State:
         have = self.present.astype(bool)
         np.subtract(self.resid, step, out=self.resid, where=have)
         np.add(self.target, step, out=self.target, where=~have)
+
+
+def _split_sums_numpy(feat, order, starts, i1, i2, th, resid, sums, counts) -> None:
+    """The numpy twin of ``_train.split_sums`` (see :meth:`_State.scan`): every column's sum
+    is a cumulative float32 sum over the node's samples in ``order``, as the C code adds."""
+    k = i1.shape[1]
+    zero = np.zeros(resid.shape[1], dtype=np.float32)
+    for n in range(len(starts) - 1):
+        rows = order[starts[n]:starts[n + 1]]
+        f = feat[rows]
+        go = np.ones((len(rows), k + 1), dtype=bool)
+        go[:, :k] = f[:, i1[n]].astype(np.int16) - f[:, i2[n]] > th[n]
+        for j in range(k + 1):
+            chosen = resid[rows[go[:, j]]]
+            # + 0 as the C sum starts from +0.0 (only the sign of a zero can differ)
+            sums[n, j] = np.cumsum(chosen, axis=0)[-1] + zero if len(chosen) else zero
+            counts[n, j] = len(chosen)
 
 
 def _train_error(state: _State, samples: FaceBatch, chunk: int = 4096) -> float:

@@ -11,6 +11,9 @@ YAML is read with ``yaml.safe_load`` semantics (no Python objects) and a bounded
 :data:`MAX_YAML_BYTES` of text, and once its aliases are expanded at most
 :data:`MAX_YAML_NODES` values holding at most :data:`MAX_YAML_BYTES` characters of scalars,
 so that a small file of nested aliases cannot become gigabytes (or a 39 MB study) downstream.
+Lists and mappings may nest :data:`MAX_YAML_DEPTH` deep, checked first by libyaml's event
+parser in linear time (PyYAML's own scanner is quadratic in the nesting: 40 kB of brackets
+cost 16 s before).
 """
 
 from __future__ import annotations
@@ -27,6 +30,8 @@ from typing import IO
 MAX_YAML_BYTES = 4 << 20
 #: most values one YAML document may hold once its aliases (``*name``) are expanded
 MAX_YAML_NODES = 100_000
+#: deepest nesting of lists and mappings in one YAML document
+MAX_YAML_DEPTH = 100
 
 
 def umask() -> int:
@@ -118,6 +123,9 @@ def parse_yaml(text: str, source: str):
     if len(text) > MAX_YAML_BYTES:
         raise ConfigError(f"{source}: {len(text):,} characters of YAML, more than the "
                           f"{MAX_YAML_BYTES:,} a configuration may have")
+    if _nesting_depth(text) > MAX_YAML_DEPTH:
+        raise ConfigError(f"{source}: its lists or mappings are nested more than "
+                          f"{MAX_YAML_DEPTH} deep")
     loader = yaml.SafeLoader(text)
     try:
         node = loader.get_single_node()
@@ -138,6 +146,31 @@ def parse_yaml(text: str, source: str):
         raise ConfigError(f"{source}: its lists or mappings are nested too deeply") from None
     finally:
         loader.dispose()
+
+
+def _nesting_depth(text: str) -> int:
+    """How deep the lists and mappings of ``text`` nest, by libyaml's event parser (linear
+    time, no recursion); past :data:`MAX_YAML_DEPTH` it stops counting.  0 without libyaml or
+    for text it cannot parse (the full parser then gives the message), and past libyaml's own
+    nesting limit a depth over the bound."""
+    import yaml
+
+    loader_class = getattr(yaml, "CSafeLoader", None)
+    if loader_class is None:  # pragma: no cover - PyYAML's wheels bring libyaml
+        return 0
+    depth = deepest = 0
+    try:
+        for event in yaml.parse(text, Loader=loader_class):
+            if isinstance(event, (yaml.SequenceStartEvent, yaml.MappingStartEvent)):
+                depth += 1
+                deepest = max(deepest, depth)
+                if deepest > MAX_YAML_DEPTH:
+                    break
+            elif isinstance(event, (yaml.SequenceEndEvent, yaml.MappingEndEvent)):
+                depth -= 1
+    except yaml.YAMLError as exc:
+        return MAX_YAML_DEPTH + 1 if "nesting depth" in str(exc) else 0
+    return deepest
 
 
 def _expanded_size(root) -> tuple[int, int]:

@@ -5,8 +5,10 @@ and YAML configurations (search spaces, quantization specs, targets, training op
 
 Every case must end in a model / a validated configuration or in a :class:`HwcodesignError`;
 anything else (a traceback) is a failure and is reported with its case.  For each case the
-time and the peak of Python-tracked memory (``tracemalloc``, numpy's buffers included) are
-measured; the summary gives their maxima and the process's peak RSS, which bound every case.
+time and the growth of the process's peak resident memory are measured (Linux: the peak is
+reset before each case through ``/proc/self/clear_refs``, so C allocations count too; where
+that is not allowed, ``tracemalloc``'s peak, about five times slower); the summary gives
+their maxima and the process's peak RSS, which bound every case.
 
 ``.dat`` mutations start from a small well-formed model and change its bytes (flips,
 truncations, insertions, deletions, repeated spans) or its integer tokens (a count, index or
@@ -175,13 +177,46 @@ def check_yaml(kind: str, text: str) -> str:
 
 
 # ----------------------------------------------------------------------------- the run
+def _status_kb(field: str) -> int:
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith(field):
+                return int(line.split()[1])
+    raise OSError(f"no {field} in /proc/self/status")
+
+
+def _rss_meter():
+    """(start, peak growth in bytes since start) callables: the kernel's peak RSS reset per
+    case where Linux allows it, else tracemalloc's peak."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        _status_kb("VmHWM")
+    except OSError:
+        tracemalloc.start()
+
+        def start_tm() -> int:
+            tracemalloc.reset_peak()
+            return tracemalloc.get_traced_memory()[0]
+
+        return start_tm, lambda base: tracemalloc.get_traced_memory()[1] - base
+
+    def start() -> int:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")           # VmHWM := VmRSS
+        return _status_kb("VmRSS")
+
+    return start, lambda base: (_status_kb("VmHWM") - base) * 1024
+
+
 def run(cases, check) -> dict:
-    """Run ``check`` on every case; counts, the slowest case, the largest peak, failures."""
+    """Run ``check`` on every case; counts, the slowest case, the largest memory growth of
+    one case, failures."""
     counts: dict[str, int] = {}
     worst_s, worst_bytes, failures = 0.0, 0, []
-    tracemalloc.start()
+    start_meter, growth = _rss_meter()
     for n, case in enumerate(cases):
-        tracemalloc.reset_peak()
+        base = start_meter()
         start = time.perf_counter()
         try:
             outcome = check(*case) if isinstance(case, tuple) else check(case)
@@ -190,9 +225,10 @@ def run(cases, check) -> dict:
             failures.append({"case": n, "error": f"{type(exc).__name__}: {exc}"[:300],
                              "input": repr(case)[:300]})
         worst_s = max(worst_s, time.perf_counter() - start)
-        worst_bytes = max(worst_bytes, tracemalloc.get_traced_memory()[1])
+        worst_bytes = max(worst_bytes, growth(base))
         counts[outcome] = counts.get(outcome, 0) + 1
-    tracemalloc.stop()
+    if tracemalloc.is_tracing():
+        tracemalloc.stop()
     return {"counts": counts, "max_case_s": worst_s, "max_case_bytes": worst_bytes,
             "failures": failures[:20]}
 

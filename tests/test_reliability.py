@@ -145,6 +145,19 @@ def test_alias_expansions_of_the_probe_are_refused_cheaply(fixture, words, tmp_p
     assert not (tmp_path / "o" / "study.db").exists()
 
 
+@pytest.mark.parametrize("depth", [101, 20_000])
+def test_deeply_nested_yaml_is_refused_in_linear_time(depth):
+    """Found by the fuzz test: 40 kB of nested brackets cost PyYAML's scanner 16 s."""
+    from hwcodesign._io import MAX_YAML_DEPTH, parse_yaml
+
+    start = time.monotonic()
+    with pytest.raises(ConfigError, match=f"nested more than {MAX_YAML_DEPTH} deep"):
+        parse_yaml(f"extra: {'[' * depth}{']' * depth}\n", "x.yaml")
+    assert time.monotonic() - start < 1
+    deep = "a: " + "[" * 99 + "1" + "]" * 99      # 100 levels with the mapping: still read
+    assert parse_yaml(deep, "x.yaml")["a"] is not None
+
+
 def test_free_text_is_typed_as_text_and_bounded():
     import yaml
 

@@ -424,6 +424,24 @@ def test_non_utf8_names_do_not_crash_verify(tmp_path, capsys):
     assert "not UTF-8" in _cli_error(["verify", str(odd)], capsys)
 
 
+def test_non_utf8_bytes_in_the_kernel_sources_do_not_crash_verify(tmp_path, capsys):
+    out = _ert_project(tmp_path, capsys)
+    with open(out / "firmware" / "m.cpp", "ab") as f:
+        f.write(b"// \xff\xfe a comment of other bytes\n")
+    assert main(["verify", str(out)]) == 0      # the structure check read it as text
+    capsys.readouterr()
+    (out / "firmware" / "m.h").write_bytes(b"\xff\xfe\n")
+    assert main(["verify", str(out)]) != 0       # a failed compile: a report, no traceback
+    assert "Traceback" not in capsys.readouterr().err
+
+
+def test_dsm_set_values_are_read_bounded(capsys):
+    bomb = "&a [x,x,x,x,x,x,x,x,x,x]" + "".join(
+        f", &a{i} [{', '.join(['*a' if i == 0 else f'*a{i - 1}'] * 10)}]" for i in range(7))
+    err = _cli_error(["dsm", "run", "none.mp4", "--set", f"ear_closed=[{bomb}]"], capsys)
+    assert "--set ear_closed: cannot read the value" in err
+
+
 def test_a_custom_target_is_recorded_so_verify_needs_nothing_else(tmp_path, capsys):
     import shutil
 
@@ -501,3 +519,39 @@ def test_the_same_model_for_every_thread_count(faces_xml):
                    num_test_splits=30, feature_pool_size=150, progress=False)
     models = {encode_dat(ERTTrainer(num_threads=t, **options).fit(faces_xml)) for t in (1, 3)}
     assert len(models) == 1
+
+
+# ------------------------------------------------------------------ 1. cost bounded: video frames
+@pytest.fixture
+def huge_frame_video(tmp_path) -> Path:
+    """A 570 kB MJPEG AVI of one 9000 x 8000 frame (72 megapixels)."""
+    cv2 = pytest.importorskip("cv2")
+    path = tmp_path / "big.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 5, (9000, 8000), False)
+    writer.write(np.zeros((8000, 9000), np.uint8))
+    writer.release()
+    return path
+
+
+def test_video_frames_over_the_pixel_budget_are_refused_from_the_header(huge_frame_video,
+                                                                        tmp_path, capsys):
+    from hwcodesign.data.video import read_frames
+    from hwcodesign.dsm.sources import open_source
+    from hwcodesign.errors import DatasetError
+
+    words = "frames of 9,000 x 8,000 pixels, more than the 67,108,864"
+    with pytest.raises(DatasetError, match=words):
+        next(read_frames(huge_frame_video))
+    with pytest.raises(DatasetError, match=words):     # dsm run: before the first frame
+        open_source(huge_frame_video)
+    err = _cli_error(["data", "distill", "--teacher", "dlib-5", "--video", str(huge_frame_video),
+                      "--out", str(tmp_path / "d" / "x.xml")], capsys)
+    assert words in err
+
+
+def test_dsm_focal_length_must_be_finite(tmp_path):
+    from hwcodesign.dsm.monitor import monitor
+
+    for bad in (float("nan"), float("inf"), 0.0, -5.0):
+        with pytest.raises(ConfigError, match="--focal-px must be a number of pixels > 0"):
+            monitor(tmp_path / "none.mp4", focal_px=bad)

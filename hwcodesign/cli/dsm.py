@@ -113,9 +113,7 @@ class Dsm(Command):
 
 def _options(args):
     """DSMOptions from --options, then --set, then the dedicated flags."""
-    import yaml
-
-    from .._io import read_yaml
+    from .._io import parse_yaml, read_yaml
     from ..dsm.options import DSMOptions
 
     values = dict(read_yaml(args.options, "DSM options") or {}) if args.options else {}
@@ -125,10 +123,10 @@ def _options(args):
         key, sep, text = item.partition("=")
         if not sep or not key.strip():
             raise ConfigError(f"--set needs KEY=VALUE, got {item!r}")
-        try:
-            values[key.strip()] = yaml.safe_load(text)
-        except yaml.YAMLError:
-            raise ConfigError(f"--set {key}: cannot read the value {text!r}") from None
+        try:  # bounded like every YAML read (an alias bomb fits in one argument)
+            values[key.strip()] = parse_yaml(text, f"--set {key}")
+        except ConfigError:
+            raise ConfigError(f"--set {key}: cannot read the value {text[:80]!r}") from None
     flags = {"detect_every": getattr(args, "detect_every", None),
              "calibrate_s": getattr(args, "calibrate", None),
              "closed_alarm_s": getattr(args, "closed_alarm_s", None),

@@ -5,6 +5,7 @@ An image file's header says how many pixels it holds, and a small file can hold 
 decoding, :func:`check_image_budget` refuses a file over :data:`MAX_IMAGE_BYTES` or an image
 whose header gives more than :data:`MAX_IMAGE_PIXELS` pixels (read with Pillow, which parses
 headers without decoding; a format it does not know is left to OpenCV's own limit).
+:func:`check_frame_budget` applies the same bound to a video's frames, from its header.
 """
 
 from __future__ import annotations
@@ -50,3 +51,16 @@ def check_image_budget(data: bytes, source: str | os.PathLike) -> None:
     if size is not None and size[0] * size[1] > MAX_IMAGE_PIXELS:
         raise DatasetError(f"{source}: {size[0]:,} x {size[1]:,} pixels, more than the "
                            f"{MAX_IMAGE_PIXELS:,} an image may have (scale it down first)")
+
+
+def check_frame_budget(capture, source: str | os.PathLike) -> None:
+    """DatasetError naming ``source`` when the frames of the opened OpenCV video ``capture``
+    are, by its header, over :data:`MAX_IMAGE_PIXELS`; the capture is released first."""
+    import cv2
+
+    width = int(capture.get(cv2.CAP_PROP_FRAME_WIDTH) or 0)
+    height = int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT) or 0)
+    if width * height > MAX_IMAGE_PIXELS:
+        capture.release()
+        raise DatasetError(f"{source}: frames of {width:,} x {height:,} pixels, more than the "
+                           f"{MAX_IMAGE_PIXELS:,} a frame may have (scale the video down first)")

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from hwcodesign.data.images import load_gray, to_gray
+from hwcodesign.data.pixel_budget import check_frame_budget
 from hwcodesign.errors import ConfigError, DatasetError
 
 #: File name extensions (compared case-insensitively) read as videos.
@@ -109,4 +110,5 @@ def _open(path):
     if not cap.isOpened():
         cap.release()
         raise DatasetError(f"{path}: OpenCV cannot open this video (unknown format or codec)")
+    check_frame_budget(cap, path)  # frame size from the header, before any decoding
     return cap

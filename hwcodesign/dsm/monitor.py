@@ -97,6 +97,8 @@ def monitor(video=None, *, camera: int | None = None, model: LandmarkModel | str
     from .report import ReportSink
 
     options = options or DSMOptions()
+    if focal_px is not None and not (0 < focal_px < float("inf")):  # NaN fails both
+        raise ConfigError(f"--focal-px must be a number of pixels > 0, got {focal_px!r}")
     with contextlib.ExitStack() as stack:
         if work_dir is None:
             work_dir = stack.enter_context(tempfile.TemporaryDirectory(prefix="hwcodesign-dsm-"))

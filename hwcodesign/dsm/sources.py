@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..data.pixel_budget import check_frame_budget, check_image_budget
 from ..errors import ConfigError, DatasetError
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
@@ -93,6 +94,7 @@ class VideoSource(FrameSource):
         if not self._cap.isOpened():
             raise DatasetError(f"cannot open video {self.path}: not a video OpenCV can decode "
                                "(corrupt, or no frames)")
+        check_frame_budget(self._cap, self.path)  # frame size from the header, not decoded
         ok, first = self._cap.read()
         if not ok or first is None:
             self._cap.release()
@@ -207,6 +209,7 @@ class FolderSource(FrameSource):
         import cv2
 
         data = np.fromfile(path, dtype=np.uint8) if path.stat().st_size else np.zeros(0, np.uint8)
+        check_image_budget(data.tobytes(), path)  # pixels from the header, before decoding
         image = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
         if image is None:
             raise DatasetError(f"cannot decode image {path}")

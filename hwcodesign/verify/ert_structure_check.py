@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import ast
 import re
-from pathlib import Path
 
 from ..errors import VerifyError
 
@@ -169,17 +168,25 @@ def _loops(kernel: str, names: dict) -> list[dict]:
     return loops
 
 
+def _source_text(path) -> str:
+    """A kernel source as text: bytes that are not UTF-8 are replaced (they are parsed, not
+    compiled, here), a missing file is a VerifyError."""
+    try:
+        return path.read_text(encoding="utf-8", errors="replace")
+    except OSError as exc:
+        raise VerifyError(f"{path}: cannot read the kernel source ({exc.strerror})") from None
+
+
 def read_structure(project_dir) -> dict:
     """The kernel structure an exported project declares: ``types`` and ``datapath`` (declared
     bits of every typedef), ``capacity`` (its constexpr sizes), ``memories``, ``ports``,
     ``loops`` and ``instances`` (call sites of each stage function), as plain dicts."""
-    import yaml
+    from .project_record import read_record
 
-    root = Path(project_dir)
-    config = yaml.safe_load((root / "hwcodesign.yaml").read_text(encoding="utf-8"))
+    root, config = read_record(project_dir, "ert_hls", "an ERT HLS project")  # bounded, checked
     top = config["identifier"]
-    header = (root / "firmware" / f"{top}.h").read_text(encoding="utf-8")
-    kernel = (root / "firmware" / f"{top}.cpp").read_text(encoding="utf-8")
+    header = _source_text(root / "firmware" / f"{top}.h")
+    kernel = _source_text(root / "firmware" / f"{top}.cpp")
     names = _constants(header)
     typedefs = {name: _type_bits(text, {}) for text, name in _TYPEDEF.findall(header)}
     bits = dict(typedefs, uint8_t=8, uint64_t=64, int32_t=32)

@@ -351,6 +351,20 @@ def test_output_paths_that_are_folders_are_refused_before_the_work(tmp_path, fac
     assert "is a folder" in err
 
 
+def test_output_paths_that_are_existing_files_are_clean_errors(tmp_path, dlib_faces, capsys):
+    model, afile = _model_file(tmp_path), tmp_path / "afile"
+    afile.write_text("mine")
+    err = _cli_error(["export", "hls", str(model), "--target", "zcu104", "--out", str(afile)],
+                     capsys)
+    assert "exists and is not a folder" in err
+    err = _cli_error(["predict", str(model), str(dlib_faces / "2008_001009.jpg"), "--box",
+                      "1,1,50,50", "--out", str(afile)], capsys)
+    assert "cannot write here" in err
+    err = _cli_error(["data", "distill", "--teacher", "dlib-5", "--images", str(dlib_faces),
+                      "--out", str(afile / "x.xml")], capsys)
+    assert "cannot write here" in err and afile.read_text() == "mine"   # before any labelling
+
+
 @pytest.mark.parametrize("digits", [20, 5000])
 def test_long_numbers_in_imglab_xml_are_dataset_errors(tmp_path, dlib_faces, digits):
     from hwcodesign.data import load_imglab

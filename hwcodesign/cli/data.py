@@ -64,6 +64,9 @@ def _augmentation(args):
 def run_distill(args) -> int:
     """``hwcodesign data distill``: run :func:`hwcodesign.ert.distill.distill` (images) or
     :func:`hwcodesign.ert.distill_video.distill_video` (videos), print its report."""
+    from .._io import check_writable
+
+    check_writable(args.out)  # before the labelling, not after it
     aug = _augmentation(args)
     if args.video:
         from ..ert.distill_video import VideoOptions, distill_video

@@ -8,8 +8,12 @@ replaced and the link kept.  New files get the mode the umask gives (0666 & ~uma
 replaced file keeps its mode.
 
 YAML is read with ``yaml.safe_load`` semantics (no Python objects) and a bounded cost: at most
-:data:`MAX_YAML_BYTES` of text and :data:`MAX_YAML_NODES` values once its aliases are expanded,
-so that a small file of nested aliases cannot become gigabytes downstream.
+:data:`MAX_YAML_BYTES` of text, and once its aliases are expanded at most
+:data:`MAX_YAML_NODES` values holding at most :data:`MAX_YAML_BYTES` characters of scalars,
+so that a small file of nested aliases cannot become gigabytes (or a 39 MB study) downstream.
+Lists and mappings may nest :data:`MAX_YAML_DEPTH` deep, checked first by libyaml's event
+parser in linear time (PyYAML's own scanner is quadratic in the nesting: 40 kB of brackets
+cost 16 s before).
 """
 
 from __future__ import annotations
@@ -26,6 +30,8 @@ from typing import IO
 MAX_YAML_BYTES = 4 << 20
 #: most values one YAML document may hold once its aliases (``*name``) are expanded
 MAX_YAML_NODES = 100_000
+#: deepest nesting of lists and mappings in one YAML document
+MAX_YAML_DEPTH = 100
 
 
 def umask() -> int:
@@ -57,6 +63,13 @@ def _write_target(path: str | os.PathLike) -> Path:
         raise ExportError(f"{target} is not a regular file (a device, FIFO or socket); "
                           "refusing to replace it")
     return target
+
+
+def check_writable(path: str | os.PathLike) -> Path:
+    """The regular file an atomic write to ``path`` will replace, checked now (ExportError for
+    a folder, device, FIFO or socket), so that a long computation does not end in that
+    error."""
+    return _write_target(path)
 
 
 @contextlib.contextmanager
@@ -110,28 +123,64 @@ def parse_yaml(text: str, source: str):
     if len(text) > MAX_YAML_BYTES:
         raise ConfigError(f"{source}: {len(text):,} characters of YAML, more than the "
                           f"{MAX_YAML_BYTES:,} a configuration may have")
+    if _nesting_depth(text) > MAX_YAML_DEPTH:
+        raise ConfigError(f"{source}: its lists or mappings are nested more than "
+                          f"{MAX_YAML_DEPTH} deep")
     loader = yaml.SafeLoader(text)
     try:
         node = loader.get_single_node()
         if node is None:
             return None
-        size = _expanded_size(node)
-        if size > MAX_YAML_NODES:
+        nodes, chars = _expanded_size(node)
+        if nodes > MAX_YAML_NODES:
             raise ConfigError(f"{source}: its aliases (*name) expand to more than "
                               f"{MAX_YAML_NODES:,} values; write the values out")
+        if chars > MAX_YAML_BYTES:
+            raise ConfigError(f"{source}: its aliases (*name) expand to more than "
+                              f"{MAX_YAML_BYTES:,} characters of text; write the values out")
         return loader.construct_document(node)
     except yaml.YAMLError as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise ConfigError(f"{source}: not valid YAML ({first})") from None
+    except RecursionError:  # PyYAML composes nested collections recursively
+        raise ConfigError(f"{source}: its lists or mappings are nested too deeply") from None
     finally:
         loader.dispose()
 
 
-def _expanded_size(root) -> int:
-    """Nodes of the YAML graph ``root`` once every alias is expanded (a node reached twice
-    counts twice), or more than MAX_YAML_NODES as soon as that is certain; a recursive alias
-    counts as too many."""
-    sizes: dict[int, int] = {}
+def _nesting_depth(text: str) -> int:
+    """How deep the lists and mappings of ``text`` nest, by libyaml's event parser (linear
+    time, no recursion); past :data:`MAX_YAML_DEPTH` it stops counting.  0 without libyaml or
+    for text it cannot parse (the full parser then gives the message), and past libyaml's own
+    nesting limit a depth over the bound."""
+    import yaml
+
+    loader_class = getattr(yaml, "CSafeLoader", None)
+    if loader_class is None:  # pragma: no cover - PyYAML's wheels bring libyaml
+        return 0
+    depth = deepest = 0
+    try:
+        for event in yaml.parse(text, Loader=loader_class):
+            if isinstance(event, (yaml.SequenceStartEvent, yaml.MappingStartEvent)):
+                depth += 1
+                deepest = max(deepest, depth)
+                if deepest > MAX_YAML_DEPTH:
+                    break
+            elif isinstance(event, (yaml.SequenceEndEvent, yaml.MappingEndEvent)):
+                depth -= 1
+    except yaml.YAMLError as exc:
+        return MAX_YAML_DEPTH + 1 if "nesting depth" in str(exc) else 0
+    return deepest
+
+
+def _expanded_size(root) -> tuple[int, int]:
+    """(nodes, scalar characters) of the YAML graph ``root`` once every alias is expanded (a
+    node reached twice counts twice), each capped just past its bound; a recursive alias
+    counts as too many nodes."""
+    import yaml
+
+    cap_nodes, cap_chars = MAX_YAML_NODES + 1, MAX_YAML_BYTES + 1
+    sizes: dict[int, tuple[int, int]] = {}
     on_path: set[int] = set()
     stack = [(root, False)]
     while stack:
@@ -139,13 +188,15 @@ def _expanded_size(root) -> int:
         key = id(node)
         if done:
             on_path.discard(key)
-            children = _children(node)
-            sizes[key] = min(MAX_YAML_NODES + 1, 1 + sum(sizes[id(c)] for c in children))
+            children = [sizes[id(c)] for c in _children(node)]
+            own = len(node.value) if isinstance(node, yaml.ScalarNode) else 0
+            sizes[key] = (min(cap_nodes, 1 + sum(n for n, _ in children)),
+                          min(cap_chars, own + sum(c for _, c in children)))
             continue
         if key in sizes:
             continue
         if key in on_path:
-            return MAX_YAML_NODES + 1
+            return cap_nodes, 0
         on_path.add(key)
         stack.append((node, True))
         stack.extend((c, False) for c in _children(node) if id(c) not in sizes)

@@ -56,8 +56,8 @@ def test_defaults_are_dlibs():
      "feature_pool_region_padding must be a number > -0.5, got -0.5"),
     ("num_threads", -1, "num_threads must be an integer in [0, 1024], got -1"),
     ("landmark_relative_padding_mode", 1, "landmark_relative_padding_mode must be true or false"),
-    ("random_seed", 1.5, "random_seed must be an integer or a string, got 1.5"),
-    ("random_seed", True, "random_seed must be an integer or a string, got True"),
+    ("random_seed", 1.5, "random_seed must be an integer >= 0 or a string, got 1.5"),
+    ("random_seed", True, "random_seed must be an integer >= 0 or a string, got True"),
     ("nu", "0.1", "nu must be a number in (0.0, 1.0], got '0.1'"),
 ])
 def test_invalid_options_name_the_option_and_range(name, value, expected):

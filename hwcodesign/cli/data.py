@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from .base import Command, non_negative_int
+from .base import Command, int_in, non_negative_int
 
 
 def _positive_int(text: str) -> int:
@@ -33,7 +33,8 @@ def _add_distill(sub) -> None:
                         "into <XML stem>_images/ beside it")
     p.add_argument("--detector", choices=DETECTORS, default="auto",
                    help="face detector (auto: hog if dlib is installed, else haar)")
-    p.add_argument("--augment", type=non_negative_int, default=0, metavar="N",
+    p.add_argument("--augment", type=int_in(0, 1000, " (variants per image)"), default=0,
+                   metavar="N",
                    help="augmented variants per image or face (flip, rotation, scale, "
                         "brightness, and what --aug-config adds; default 0)")
     p.add_argument("--aug-config", metavar="YAML",
@@ -63,6 +64,9 @@ def _augmentation(args):
 def run_distill(args) -> int:
     """``hwcodesign data distill``: run :func:`hwcodesign.ert.distill.distill` (images) or
     :func:`hwcodesign.ert.distill_video.distill_video` (videos), print its report."""
+    from .._io import check_writable
+
+    check_writable(args.out)  # before the labelling, not after it
     aug = _augmentation(args)
     if args.video:
         from ..ert.distill_video import VideoOptions, distill_video

@@ -11,7 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import ConfigError
-from .base import MODEL_HELP, Command, fpga_target, parse_input_size
+from .base import MODEL_HELP, Command, fpga_target, int_in, parse_input_size
 
 
 def _run_hls(args) -> int:
@@ -138,6 +138,24 @@ def _one_kind(args) -> None:
                           "both")
 
 
+def _forced(run):
+    """``run`` under ``--force``: an earlier export's unknown files are kept, not refused
+    (:mod:`hwcodesign.emit.manifest`)."""
+    def forced(args) -> int:
+        from ..emit.manifest import forcing
+
+        with forcing(getattr(args, "force", False)):
+            return run(args)
+
+    return forced
+
+
+def _add_force(p) -> None:
+    p.add_argument("--force", action="store_true",
+                   help="re-export into a folder that holds files the earlier export did not "
+                        "write (they are kept; *_prj/ and gpp_build/ always are)")
+
+
 def _add_hls(sub) -> None:
     p = sub.add_parser("hls", help="Vitis HLS project of the fixed-point ERT kernel (or of a "
                                    "codebook conv layer of a stage-wise checkpoint)")
@@ -167,7 +185,8 @@ def _add_hls(sub) -> None:
                    "Conv2d to export (--quant is then a ConvQuantSpec YAML)")
     p.add_argument("--input-size", metavar="H,W", help="for a checkpoint layer: the input size "
                    "the kernel is built for (default 16,16)")
-    p.set_defaults(func=_run_hls)
+    _add_force(p)
+    p.set_defaults(func=_forced(_run_hls))
 
 
 def _add_onnx(sub) -> None:
@@ -189,8 +208,10 @@ def _add_onnx(sub) -> None:
                    "(N, C, H, W) or 'digits'")
     p.add_argument("--input-shape", metavar="C,H,W", help="one sample's input shape (default: "
                    "the model's)")
-    p.add_argument("--batch", type=int, default=1, help="static batch size (default 1)")
-    p.add_argument("--seed", type=int, default=0, help="weights seed of random zoo models")
+    p.add_argument("--batch", type=int_in(1, 256, " (a static batch)"), default=1,
+                   help="static batch size, 1-256 (default 1)")
+    p.add_argument("--seed", type=int_in(0, 2**32 - 1), default=0,
+                   help="weights seed of random zoo models")
     p.add_argument("--opset", type=int, default=17, help="ONNX opset (ERT models)")
     p.add_argument("--fixed", action="store_true", help="ERT: export the fixed-point model")
     p.add_argument("--quant", metavar="YAML", help="ERT: quantization spec for --fixed")
@@ -206,7 +227,8 @@ def _add_study(sub) -> None:
                    help="trial number, or best (lowest fixed-point NME within the budgets; "
                         "default)")
     p.add_argument("--out", required=True, metavar="DIR", help="project folder to write")
-    p.set_defaults(func=_run_study)
+    _add_force(p)
+    p.set_defaults(func=_forced(_run_study))
 
 
 class Export(Command):

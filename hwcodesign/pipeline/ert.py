@@ -20,6 +20,7 @@ from ..emit.hls_ert import export_hls
 from ..emit.tb_data import default_tb_faces
 from ..quantize import FixedERT
 from ..verify.ert_emulator import Counters, emulate
+from ..verify.project_record import target_record
 
 __all__ = ["export_ert_project", "export_verified", "load_tb_faces"]
 
@@ -49,7 +50,7 @@ def export_verified(fixed: FixedERT, out_dir: str | os.PathLike, *, target, desi
         values_per_word=None if ddr else est.structure.capacity["VALUES_PER_WORD"],
         ddr_port_bits=design.ddr_port_bits, ap_types=design.ap_types, flow=flow,
         part=target.part, clock_mhz=est.clock_mhz, tb_faces=faces, expected=expected,
-        extra_config={"target": {"name": target.name},
+        extra_config={"target": target_record(target),
                       "design_estimated": design.to_dict(),
                       "emulator_counts_per_face": counters.per_face(),
                       "estimate": est.to_dict(),

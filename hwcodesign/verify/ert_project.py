@@ -25,12 +25,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cost import HLSDesign, estimate, load_target
+from ..cost import HLSDesign, estimate
 from ..errors import ExportError, VerifyError
 from ..quantize import QuantSpec
 from .csim import _project, find_ap_types, run_testbench
 from .ert_emulator import Counters, emulate
 from .ert_structure_check import read_structure, structure_differences
+from .project_record import recorded_target
 from .report import Check, VerifyReport
 
 MAC_KEYS = ("transform_macs", "feature_macs", "output_macs", "decode_macs")
@@ -107,7 +108,7 @@ def verify_ert_project(project_dir: str | os.PathLike, *, target: str | None = N
                               "set VITIS_HLS): --vitis needs it")
     report = VerifyReport(root)
     try:
-        target = load_target(target or config["target"]["name"])
+        target = recorded_target(config, target)  # a custom target is in the record
         design = _design(config)
         recorded = config.get("budgets") or {}
         if latency_budget_ms is None and recorded.get("latency_ms") is not None:

@@ -185,6 +185,11 @@ def _status_kb(field: str) -> int:
     raise OSError(f"no {field} in /proc/self/status")
 
 
+#: the run's own peak RSS in kB, the largest VmHWM seen (VmHWM is reset per case; ru_maxrss would
+#: also count the parent's memory, which Linux carries into a child spawned by vfork + exec)
+_PEAK_KB = [0]
+
+
 def _rss_meter():
     """(start, peak growth in bytes since start) callables: the kernel's peak RSS reset per
     case where Linux allows it, else tracemalloc's peak."""
@@ -206,7 +211,12 @@ def _rss_meter():
             f.write("5")           # VmHWM := VmRSS
         return _status_kb("VmRSS")
 
-    return start, lambda base: (_status_kb("VmHWM") - base) * 1024
+    def grown(base: int) -> int:
+        hwm = _status_kb("VmHWM")
+        _PEAK_KB[0] = max(_PEAK_KB[0], hwm)
+        return (hwm - base) * 1024
+
+    return start, grown
 
 
 def run(cases, check) -> dict:
@@ -241,7 +251,8 @@ def main(argv: list[str]) -> None:
     summary = {"dat": run(dat_mutations(dat_cases, seed), check_dat),
                "yaml": run(yaml_mutations(yaml_cases, seed), check_yaml)}
     summary["seconds"] = time.perf_counter() - start
-    summary["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    peak_kb = _PEAK_KB[0] or resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    summary["peak_rss_mb"] = peak_kb / 1024
     print(json.dumps(summary))
 
 

@@ -46,6 +46,15 @@ def shared_data() -> Path:
 
 
 @pytest.fixture(scope="session")
+def videos(shared_data) -> Path:
+    """The shared face videos (``../shared/data/videos``; skips when they are missing)."""
+    folder = shared_data / "videos"
+    if not folder.is_dir():
+        pytest.skip(f"shared videos not found: {folder}")
+    return folder
+
+
+@pytest.fixture(scope="session")
 def dlib_faces() -> Path:
     """dlib's example face images and imglab XML files: the shared folder's, else the bundled
     copy (a bare clone)."""

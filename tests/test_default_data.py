@@ -22,14 +22,6 @@ VALIDATION_SOURCES = ("single_face", "face_noface", "noface_face")
 
 
 @pytest.fixture(scope="module")
-def videos(shared_data):
-    folder = shared_data / "videos"
-    if not folder.is_dir():
-        pytest.skip(f"shared videos not found: {folder}")
-    return folder
-
-
-@pytest.fixture(scope="module")
 def env(videos, dlib_model_path, tmp_path_factory):
     """The short recipe's environment: a fresh cache, the shared videos."""
     dlib_model_path("shape_predictor_68_face_landmarks.dat")

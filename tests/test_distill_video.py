@@ -26,14 +26,6 @@ FRAMES = 24
 
 
 @pytest.fixture(scope="module")
-def videos(shared_data):
-    folder = shared_data / "videos"
-    if not folder.is_dir():
-        pytest.skip(f"shared videos not found: {folder}")
-    return folder
-
-
-@pytest.fixture(scope="module")
 def clip(videos):
     return videos / "WolfgangLanger_Pexels.mp4"
 

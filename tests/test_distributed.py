@@ -13,25 +13,14 @@ import subprocess
 import sys
 from pathlib import Path
 
-import yaml
+from spaces import tiny_ert_space, write_space
 from test_explore_study import _wait_paused
 
 PAUSED_WORKER = Path(__file__).with_name("paused_worker.py")
 
 
 def _space_file(path: Path, faces: Path) -> Path:
-    data = {"name": "dist", "kind": "ert", "target": "zcu104", "trials": 6, "sampler": "random",
-            "seed": 2,
-            "data": {"train": str(faces / "training_with_face_landmarks.xml"),
-                     "validation": str(faces / "testing_with_face_landmarks.xml")},
-            "budgets": ["latency_ms <= 1.0", "bram18 <= target"],
-            "train": {"cascade_depth": [1, 2], "tree_depth": [1, 2],
-                      "num_trees_per_cascade_level": 3, "feature_pool_size": 20,
-                      "oversampling_amount": 2, "num_test_splits": 2},
-            "quant": {"leaf_bits": [8, 12, 16]},
-            "hls": {"trees_in_parallel": [1, 3], "leaf_storage": ["bram", "ddr"]}}
-    path.write_text(yaml.safe_dump(data))
-    return path
+    return write_space(path, tiny_ert_space(faces, name="dist", trials=6, seed=2))
 
 
 def _explore(*args: str, wait: bool = True):

@@ -15,11 +15,6 @@ from hwcodesign.dsm.tracking import FaceTracker, ShapeBox
 
 
 @pytest.fixture(scope="module")
-def videos(shared_data):
-    return shared_data / "videos"
-
-
-@pytest.fixture(scope="module")
 def first_frame(videos):
     from hwcodesign.dsm.sources import open_source
 

@@ -12,11 +12,6 @@ from hwcodesign.dsm.jsonl import read_jsonl
 
 
 @pytest.fixture(scope="module")
-def videos(shared_data):
-    return shared_data / "videos"
-
-
-@pytest.fixture(scope="module")
 def bad_videos(videos, tmp_path_factory):
     import cv2
 

@@ -10,23 +10,12 @@ import sys
 from pathlib import Path
 
 import pytest
-import yaml
+from spaces import tiny_ert_space, write_space
 
 
 def _space_file(path: Path, faces: Path, **extra) -> Path:
-    data = {"name": "runs", "kind": "ert", "target": "zcu104", "trials": 4, "sampler": "random",
-            "seed": 5,
-            "data": {"train": str(faces / "training_with_face_landmarks.xml"),
-                     "validation": str(faces / "testing_with_face_landmarks.xml")},
-            "budgets": ["latency_ms <= 1.0", "bram18 <= target"],
-            "train": {"cascade_depth": [1, 2], "tree_depth": [1, 2],
-                      "num_trees_per_cascade_level": 3, "feature_pool_size": 20,
-                      "oversampling_amount": 2, "num_test_splits": 2},
-            "quant": {"leaf_bits": [8, 12, 16]},
-            "hls": {"trees_in_parallel": [1, 3], "leaf_storage": ["bram", "ddr"]}}
-    data.update(extra)
-    path.write_text(yaml.safe_dump(data))
-    return path
+    return write_space(path, tiny_ert_space(faces, **{"name": "runs", "trials": 4, "seed": 5,
+                                                      **extra}))
 
 
 def _explore(*args) -> subprocess.CompletedProcess:

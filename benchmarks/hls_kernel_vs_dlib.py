@@ -3,10 +3,10 @@ dlib.shape_predictor in the same run; and the throughput of the numpy bit-exact 
 
 The kernel is the 68-point dlib model quantized with the default QuantSpec, exported with
 export_hls (leaves behind the DDR port, as a 68-point model must be on an FPGA: its 32 MB of
-leaves do not fit on chip; --bram also times the on-chip-ROM variant, whose 100 MB data header
-takes g++ about a minute) and compiled with -O2 into a shared library (verify.csim's speed
-build: no operation counters); the faces are the 43 of the shared dlib face set (train + test
-XML), one kernel call per face, as dlib.
+leaves do not fit on chip; --bram also times the variant with leaves in on-chip RAMs, which
+the kernel loads from tb_data/model.bin like every model memory) and compiled with -O2 into a
+shared library (verify.csim's speed build: no operation counters); the faces are the 43 of
+the shared dlib face set (train + test XML), one kernel call per face, as dlib.
 Goals: kernel <= 0.25 x dlib per face; emulator >= 300 faces/s on the 68-point model and
 >= 5000 faces/s on random_model(68 landmarks, 10 cascades, 100 trees, depth 4, pool 400).
 
@@ -114,7 +114,7 @@ def main() -> None:
     parser.add_argument("--native", action="store_true",
                         help="also time -O2 -march=native builds")
     parser.add_argument("--bram", action="store_true",
-                        help="also time leaf_storage='bram' (a ~100 MB header for 68 points)")
+                        help="also time leaf_storage='bram' (leaves in on-chip RAMs)")
     parser.add_argument("--emulator-batch", type=int, default=256)
     parser.add_argument("--blas-threads", type=int, default=1,
                         help="numpy BLAS threads for the emulator (threadpoolctl; default 1)")

@@ -20,9 +20,9 @@ from ..errors import ConfigError, VerifyError
 _IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]{0,127}")
 
 
-def read_record(project_dir, kind: str, what: str) -> tuple[Path, dict]:
-    """(root, parsed hwcodesign.yaml) of an exported project of ``kind``; VerifyError naming
-    the file otherwise (see the module notes)."""
+def load_record_file(project_dir) -> tuple[Path, object]:
+    """(path, parsed content) of ``project_dir``'s ``hwcodesign.yaml``, whatever it holds;
+    VerifyError when the folder has none or it cannot be read as YAML."""
     from .._io import read_yaml
 
     root = Path(project_dir)
@@ -31,9 +31,16 @@ def read_record(project_dir, kind: str, what: str) -> tuple[Path, dict]:
         raise VerifyError(f"{root} is not an exported HLS project (no readable "
                           "hwcodesign.yaml)")
     try:
-        config = read_yaml(path, "project record")
+        return path, read_yaml(path, "project record")
     except ConfigError as exc:
         raise VerifyError(str(exc)) from None
+
+
+def read_record(project_dir, kind: str, what: str) -> tuple[Path, dict]:
+    """(root, parsed hwcodesign.yaml) of an exported project of ``kind``; VerifyError naming
+    the file otherwise (see the module notes)."""
+    root = Path(project_dir)
+    path, config = load_record_file(root)
     if not isinstance(config, dict) or config.get("kind") != kind \
             or not isinstance(config.get("identifier"), str):
         raise VerifyError(f"{path}: not {what} written by hwcodesign export (kind: {kind})")

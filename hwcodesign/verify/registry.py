@@ -12,10 +12,10 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
-from .._io import read_yaml
-from ..errors import ConfigError, VerifyError
+from ..errors import VerifyError
 from .conv_project import verify_conv_project
 from .ert_project import verify_ert_project
+from .project_record import load_record_file
 from .report import VerifyReport
 
 __all__ = ["VERIFIERS", "artifact_kind", "register_verifier", "verify_project"]
@@ -48,14 +48,7 @@ def artifact_kind(path: str | os.PathLike) -> str:
     for a file; VerifyError for anything else."""
     root = Path(path)
     if root.is_dir():
-        config_path = root / "hwcodesign.yaml"
-        if not config_path.is_file():
-            raise VerifyError(f"{root} is not an exported HLS project (no readable "
-                              "hwcodesign.yaml)")
-        try:
-            config = read_yaml(config_path, "project file")
-        except ConfigError as exc:
-            raise VerifyError(str(exc)) from None
+        config_path, config = load_record_file(root)
         kind = config.get("kind") if isinstance(config, dict) else None
         if not isinstance(kind, str) or kind not in VERIFIERS or kind == "onnx":
             known = ", ".join(k for k in VERIFIERS if k != "onnx")

@@ -40,6 +40,14 @@ def non_negative_int(text: str) -> int:
     return value
 
 
+def positive_int(text: str) -> int:
+    """An argparse type: a whole number >= 1."""
+    value = non_negative_int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
 def int_in(low: int, high: int, why: str = ""):
     """An argparse type: a whole number in [low, high] (``why`` says what the bound is for)."""
     from ..config import Integer, check_value

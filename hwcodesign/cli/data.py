@@ -3,16 +3,7 @@ video frames with a teacher model, as an imglab XML dataset)."""
 
 from __future__ import annotations
 
-import argparse
-
-from .base import Command, int_in, non_negative_int
-
-
-def _positive_int(text: str) -> int:
-    value = non_negative_int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
+from .base import Command, int_in, non_negative_int, positive_int
 
 
 def _add_distill(sub) -> None:
@@ -42,7 +33,7 @@ def _add_distill(sub) -> None:
                         "flip_prob, max_rotation, ..., blur_prob, noise_prob, night_prob)")
     p.add_argument("--seed", type=non_negative_int, default=None,
                    help="random seed of the augmentation (default 0, or the config's)")
-    p.add_argument("--every", type=_positive_int, default=1, metavar="K",
+    p.add_argument("--every", type=positive_int, default=1, metavar="K",
                    help="video: use every K-th frame (default 1)")
     p.add_argument("--track", action="store_true",
                    help="video: track faces between detections (detect every 5th frame used; "

@@ -12,22 +12,13 @@ import json
 from pathlib import Path
 
 from ..errors import ConfigError
-from .base import Command, non_negative_int
+from .base import Command, non_negative_int, positive_int
 
 _BACKENDS = ("float", "fixed", "kernel", "onnx", "onnx-fixed", "dlib")
 _DETECTORS = ("auto", "haar", "hog", "mtcnn")
 _MODEL_HELP = ("dlib-68 (default), a 68-point .dat, an exported HLS project folder, an ERT "
                ".onnx file, or a study folder with --trial")
 _SHARED_CLIP = Path("..") / "shared" / "data" / "videos" / "WolfgangLanger_Pexels.mp4"
-
-
-def _positive_int(text: str) -> int:
-    value = non_negative_int(text)
-    if value < 1:
-        import argparse
-
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
-    return value
 
 
 def _add_model(p) -> None:
@@ -56,20 +47,20 @@ def _add_run(sub) -> None:
     p.add_argument("video", nargs="?", help="video file or folder of frames")
     p.add_argument("--camera", type=non_negative_int, metavar="N", help="camera index")
     _add_model(p)
-    p.add_argument("--detect-every", type=_positive_int, metavar="K",
+    p.add_argument("--detect-every", type=positive_int, metavar="K",
                    help="run the detector every K frames (default 5)")
     p.add_argument("--backend", choices=_BACKENDS,
                    help="landmark backend (default: kernel for a project, the graph's for an "
                         ".onnx, else float)")
     p.add_argument("--fps", type=float, help="timestamps index/FPS instead of the container's")
-    p.add_argument("--max-frames", type=_positive_int, metavar="N", help="stop after N frames")
+    p.add_argument("--max-frames", type=positive_int, metavar="N", help="stop after N frames")
     p.add_argument("--calibrate", type=float, metavar="S",
                    help="seconds of open-eye calibration (default 10)")
     p.add_argument("--rolling-baseline", action="store_true",
                    help="calibrate on the last --calibrate seconds at every frame")
     p.add_argument("--closed-alarm-s", type=float, metavar="S",
                    help="EYES_CLOSED alarm after S seconds closed (default 1.6)")
-    p.add_argument("--closed-alarm-frames", type=_positive_int, metavar="N",
+    p.add_argument("--closed-alarm-frames", type=positive_int, metavar="N",
                    help="EYES_CLOSED alarm after N closed frames (the deliverable's 48)")
     p.add_argument("--focal-px", type=float, help="camera focal length in pixels (default: "
                                                   "the frame width)")
@@ -89,9 +80,9 @@ def _add_bench(sub) -> None:
     _add_model(p)
     p.add_argument("--backends", nargs="+", choices=_BACKENDS,
                    help="backends to time (default: all; dlib only where it is installed)")
-    p.add_argument("--ks", nargs="+", type=_positive_int, default=[1, 2, 5], metavar="K",
+    p.add_argument("--ks", nargs="+", type=positive_int, default=[1, 2, 5], metavar="K",
                    help="detection intervals to sweep (default 1 2 5)")
-    p.add_argument("--max-frames", type=_positive_int, metavar="N",
+    p.add_argument("--max-frames", type=positive_int, metavar="N",
                    help="time the first N frames only")
     p.add_argument("--with-video", action="store_true",
                    help="also time each backend writing the annotated video (largest K)")
@@ -248,7 +239,7 @@ def _add_synth(sub) -> None:
     p.add_argument("--video-faces", nargs="+", metavar="VIDEO",
                    help="base faces from frames of these videos instead (landmarks by the "
                         "float dlib-68), e.g. ../shared/data/videos/single_face.mp4")
-    p.add_argument("--frames-per-video", type=_positive_int, default=3, metavar="N",
+    p.add_argument("--frames-per-video", type=positive_int, default=3, metavar="N",
                    help="frames taken from each --video-faces video (default 3)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.add_argument("--duration", type=float, default=60.0, metavar="S",
@@ -261,7 +252,7 @@ def _add_synth(sub) -> None:
     p.add_argument("--head-turns", action="store_true", help="add head-roll episodes")
     p.add_argument("--nir", action="store_true", help="grey low-contrast night look")
     p.add_argument("--size", default="480x360", metavar="WxH", help="frame size")
-    p.add_argument("--max-faces", type=_positive_int, metavar="N", help="use the first N faces")
+    p.add_argument("--max-faces", type=positive_int, metavar="N", help="use the first N faces")
     p.add_argument("--no-realism-check", action="store_true",
                    help="keep faces on which the float model does not see the closure")
     p.set_defaults(func=run_synth)
@@ -356,7 +347,7 @@ def _add_compare(sub) -> None:
     p.add_argument("--relative-threshold", type=float, metavar="R",
                    help="eyes closed below R x each variant's calibrated open EAR (instead of "
                         "the absolute ear_closed)")
-    p.add_argument("--max-frames", type=_positive_int, metavar="N",
+    p.add_argument("--max-frames", type=positive_int, metavar="N",
                    help="the first N frames of each clip")
     p.add_argument("--out", metavar="DIR", help="write each variant's JSON Lines here")
     p.add_argument("--json", metavar="FILE", help="write the rows as JSON")

@@ -16,6 +16,10 @@ XRT host program), and before it they held what the exporters wrote at commit ``
 (the issue-12 restructuring changed no generated file).  Any other deliberate change of the
 generated files rewrites them the same way, once, in the commit that makes the change, saying
 so here.
+
+The int8 CNN ONNX file is hashed with its calibrated activation scales rounded
+(:func:`_calibrated_bytes`): their last bits differ between CPUs, which made the exact hash
+fail on a fresh clone on some machines; only that case's hash was rewritten for it.
 """
 
 from __future__ import annotations
@@ -100,8 +104,35 @@ def _random_layer(method, *, n=8, m=5, kernel=(3, 3), sub=4, k=6, dict_size=3, a
                           dtype=torch.float64)
 
 
-def _hash_tree(root: Path) -> dict[str, str]:
-    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+#: significant digits an int8 model's calibrated activation scales are compared to (below)
+SCALE_DIGITS = 3
+
+
+def _calibrated_bytes(path: Path) -> bytes:
+    """An int8 ONNX file with every per-tensor (scalar) float scale rounded to
+    :data:`SCALE_DIGITS` significant digits.  Those are the activation scales of MinMax
+    calibration, max |x| / 127 over onnxruntime's float results, whose last bits follow the
+    CPU's vector kernels (AVX2 and AVX-512 builds of MLAS sum in different orders), so the
+    exact bytes differ between machines; the graph, the weights, their per-channel scales and
+    the zero points are compared exactly."""
+    import onnx
+    from onnx import numpy_helper
+
+    model = onnx.load(str(path))
+    for init in model.graph.initializer:
+        if init.data_type == onnx.TensorProto.FLOAT and len(init.dims) == 0 \
+                and init.name.endswith("_scale"):
+            value = float(numpy_helper.to_array(init))
+            init.CopyFrom(numpy_helper.from_array(
+                np.array(float(f"{value:.{SCALE_DIGITS}g}"), np.float32), init.name))
+    return model.SerializeToString(deterministic=True)
+
+
+def _hash_tree(root: Path, int8: bool = False) -> dict[str, str]:
+    def content(p: Path) -> bytes:
+        return _calibrated_bytes(p) if int8 and p.suffix == ".onnx" else p.read_bytes()
+
+    return {str(p.relative_to(root)): hashlib.sha256(content(p)).hexdigest()
             for p in sorted(root.rglob("*")) if p.is_file()}
 
 
@@ -185,7 +216,7 @@ def corpus_hashes() -> dict[str, dict[str, str]]:
         try:
             for case, int8 in (("onnx-cnn-float", False), ("onnx-cnn-int8", True)):
                 _export_cnn_onnx(int8, root / case)
-                result[case] = _hash_tree(root / case)
+                result[case] = _hash_tree(root / case, int8)
         finally:
             os.chdir(cwd)
     return result

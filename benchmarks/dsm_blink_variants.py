@@ -10,10 +10,14 @@ synthetic driver clips with exact ground truth (``python benchmarks/dsm_blink_va
    VQ and DL leaf codebooks at two sizes each, and small models from the explorer's evaluator
    (cuts of dlib-68 with re-fitted leaves, all memories on chip, in the ``dsm_zcu102`` space),
    keeping those on the (blink F1 on the DSM split, latency) Pareto front.
-4. The goals: an on-chip variant whose estimated ZCU102 kernel time is <= 1 ms per face with
+4. The on-chip candidates: the whole dlib-68 with eye-weighted DL leaf codebooks
+   (:data:`CANDIDATES`; ``eye_weight`` in ``LeafCodebookSpec``), fine-tuned toward the teacher
+   on the distilled default data, on the same development and held-out clips as float dlib-68.
+5. The goals: an on-chip variant whose estimated ZCU102 kernel time is <= 1 ms per face with
    blink F1 within 0.02 of float dlib-68 on the same clips, and an estimate of the whole DSM on
    the ZCU102: the kernel plus the host's share (decode, detection, tracking, metrics; measured
-   here on this machine's one core and multiplied by :data:`A53_FACTOR`).
+   here on the shared videos, the least of three runs, and multiplied by :data:`A53_FACTOR`),
+   also without the decode (a camera's frames arrive raw, no video to decode).
 
 Every FPGA figure is an estimate of the cost model (``hwcodesign.cost``), not a measurement.
 Eyes count as closed below ``--relative-threshold`` (0.75) of each variant's own calibrated
@@ -35,6 +39,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 #: single-thread benchmark ratios put an A53 at 1.2 GHz about 6-10x below a current desktop
 #: core; 10 is used, the conservative end.  An assumption, not a measurement.
 A53_FACTOR = 10.0
+
+#: the on-chip candidates of step 4: (atoms, non-zeros) of a DL leaf codebook of the whole
+#: dlib-68 with the eye landmarks weighted 40x, fine-tuned toward the teacher
+CANDIDATES = ((64, 3), (96, 2))
+EYE_WEIGHT = 40.0
+#: the shared videos the host share is measured on (the larger share counts)
+HOST_VIDEOS = ("WolfgangLanger_Pexels.mp4", "single_face.mp4")
 
 
 def _log(msg: str) -> None:
@@ -91,14 +102,68 @@ def pareto(points: list[dict]) -> list[dict]:
     return sorted(front, key=lambda p: p["metrics"]["latency_ms"])
 
 
-def host_share_ms(video) -> dict:
-    """Per-frame ms of the DSM's host stages (all but landmarks) on this machine."""
+def host_share_ms(fallback, repeats: int = 3, max_frames: int = 300) -> dict:
+    """Per-frame ms of the DSM's host stages (all but landmarks) on this machine: for each
+    shared video (``fallback``, a synthetic clip, without them) the least of ``repeats`` runs
+    of its first ``max_frames`` frames, stage by stage; the video with the larger share counts.
+    ``host_ms`` has the decode, ``camera_host_ms`` not."""
+    from _common import SHARED
+
     from hwcodesign.dsm.monitor import monitor
 
-    summary = monitor(video, model="dlib-68", backend="float")
-    lat = summary["latency_ms"]
-    host = sum(lat[k] for k in ("decode", "detect", "track", "metrics"))
-    return {"stages_ms": lat, "host_ms": host, "fps_here": summary["fps"]}
+    videos = [SHARED / "videos" / name for name in HOST_VIDEOS
+              if (SHARED / "videos" / name).is_file()] or [fallback]
+    best = None
+    for video in videos:
+        runs = [monitor(video, model="dlib-68", backend="float", max_frames=max_frames)
+                ["latency_ms"] for _ in range(repeats)]
+        lat = {k: min(r[k] for r in runs) for k in ("decode", "detect", "track", "metrics")}
+        out = {"video": Path(video).name, "stages_ms": lat, "host_ms": sum(lat.values()),
+               "camera_host_ms": sum(v for k, v in lat.items() if k != "decode")}
+        if best is None or out["host_ms"] > best["host_ms"]:
+            best = out
+    return best
+
+
+def fine_tune_faces():
+    """The faces the candidates' codebooks are fine-tuned on: the distilled default training
+    data (the bundled stills without the shared videos)."""
+    from hwcodesign.data import load_imglab
+    from hwcodesign.explore.datasets import resolve_xmls
+
+    xmls, what = resolve_xmls("default", "train", progress=False)
+    return [s for x in xmls for s in load_imglab(x)], what
+
+
+def candidates(ref_model, dev_clips, held_clips, relative_threshold: float, progress) -> list:
+    """Step 4: every :data:`CANDIDATES` codebook of the whole dlib-68 against float dlib-68 on
+    the development and held-out clips (rows of both, float first)."""
+    from hwcodesign.cost import HLSDesign
+    from hwcodesign.dsm.compare import Variant, compare
+    from hwcodesign.dsm.models import model_from_memory
+    from hwcodesign.quantize import QuantSpec, quantize_ert
+    from hwcodesign.quantize.leaf_codebooks import LeafCodebookSpec, compress_leaves
+
+    faces, what = fine_tune_faces()
+    progress(f"candidates fine-tune on {len(faces)} faces: {what}")
+    variants = [Variant("float dlib-68", ref_model, "float")]
+    for atoms, nonzeros in CANDIDATES:
+        t0 = time.perf_counter()
+        spec = LeafCodebookSpec(method="dl", atoms=atoms, nonzeros=nonzeros,
+                                eye_weight=EYE_WEIGHT, finetune_target="teacher")
+        cb = compress_leaves(ref_model.ert, spec, samples=faces)
+        fixed = quantize_ert(ref_model.ert, QuantSpec(), leaf_codebook=cb)
+        name = f"DL {atoms}x{nonzeros} eyes x{EYE_WEIGHT:g} (dlib-68)"
+        variants.append(Variant(name, model_from_memory(name, cb.float_model(), fixed), "fixed",
+                                fixed=fixed,
+                                design=HLSDesign(trees_in_parallel=8, leaf_storage="bram")))
+        progress(f"{name}: codebook and fine-tune {time.perf_counter() - t0:.0f} s")
+    out = {}
+    for label, clips in (("dev", dev_clips), ("heldout", held_clips)):
+        if clips:
+            out[label] = [r.row() for r in compare(clips, variants,
+                                                    relative_threshold=relative_threshold)]
+    return out
 
 
 def main(argv=None) -> int:
@@ -143,6 +208,7 @@ def main(argv=None) -> int:
     report["float_dev"] = row["eval"]
     _log(f"float dlib-68 on dev: {row['blinks_true']} blinks, F1 overlap "
          f"{row['blink_f1_overlap']}, IoU {row['blink_f1_iou']}")
+    held_clips = []
     if held:
         held_clips = make_set(held, out / "heldout", args.dev_seconds / 2, args.fps, "drowsy", 2)
         (res,) = compare(held_clips, [float_variant],
@@ -205,33 +271,45 @@ def main(argv=None) -> int:
     report["compare"] = rows
     _log("compare table (FPGA figures are cost-model estimates)\n" + table)
 
-    # 4. goals
-    float_f1 = rows[0]["blink_f1_overlap"]
+    # 4. the on-chip candidates on the development and held-out clips
+    cand = candidates(ref_model, dev_clips, held_clips, args.relative_threshold, _log)
+    report["candidates"] = cand
+    for label, cand_rows in cand.items():
+        _log(f"candidates on the {label} clips (FPGA figures are cost-model estimates)\n"
+             + format_table(cand_rows))
+
+    # 5. goals
     host = host_share_ms(cmp_clips[0][0])
     report["host"] = host
     goals = []
-    for r in rows[1:]:
+    candidate_rows = [(cand["dev"][0]["blink_f1_overlap"], r) for r in cand["dev"][1:]]
+    for float_f1, r in [(rows[0]["blink_f1_overlap"], r) for r in rows[1:]] + candidate_rows:
         z = (r["fpga_estimates"] or {}).get("zcu102")
         if z is None:
             continue
         on_chip = z["leaf_storage"] != "ddr" and z["fits"]
         whole_ms = z["ms_per_face"] + host["host_ms"] * A53_FACTOR
+        camera_ms = z["ms_per_face"] + host["camera_host_ms"] * A53_FACTOR
         goals.append({"variant": r["variant"], "on_chip": on_chip,
                       "kernel_ms": z["ms_per_face"], "f1": r["blink_f1_overlap"],
                       "f1_gap": None if r["blink_f1_overlap"] is None or float_f1 is None
                       else float_f1 - r["blink_f1_overlap"],
-                      "whole_dsm_fps_estimate": 1e3 / whole_ms})
+                      "whole_dsm_fps_estimate": 1e3 / whole_ms,
+                      "camera_dsm_fps_estimate": 1e3 / camera_ms})
     report["goals"] = goals
     report["seconds"] = time.perf_counter() - started
-    lines = ["", f"host share here: {host['host_ms']:.2f} ms/frame (decode+detect+track+metrics)"
-             f" x {A53_FACTOR:g} (Cortex-A53 factor, an assumption) = "
-             f"{host['host_ms'] * A53_FACTOR:.1f} ms on the ZCU102's A53 (estimate)"]
+    stages = ", ".join(f"{k} {v:.2f}" for k, v in host["stages_ms"].items())
+    lines = ["", f"host share here ({host['video']}, least of 3 runs): {host['host_ms']:.2f} "
+             f"ms/frame ({stages}) x {A53_FACTOR:g} (Cortex-A53 factor, an assumption) = "
+             f"{host['host_ms'] * A53_FACTOR:.1f} ms on the ZCU102's A53 (estimate); from a "
+             f"camera (no decode) {host['camera_host_ms'] * A53_FACTOR:.1f} ms"]
     for g in goals:
         ok = g["on_chip"] and g["kernel_ms"] <= 1.0 and g["f1_gap"] is not None \
             and g["f1_gap"] <= 0.02
         lines.append(f"{g['variant']}: on chip {g['on_chip']}, est. kernel {g['kernel_ms']:.3f}"
                      f" ms, F1 gap {'-' if g['f1_gap'] is None else format(g['f1_gap'], '.3f')}"
-                     f", est. whole DSM {g['whole_dsm_fps_estimate']:.1f} fps"
+                     f", est. whole DSM {g['whole_dsm_fps_estimate']:.1f} fps (camera "
+                     f"{g['camera_dsm_fps_estimate']:.1f})"
                      + ("  <- meets the kernel goal" if ok else ""))
     _log("\n".join(lines))
     (out / "report.json").write_text(json.dumps(report, indent=1, default=str))

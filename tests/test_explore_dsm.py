@@ -66,3 +66,23 @@ def test_unknown_dsm_metric_is_refused():
 
     with pytest.raises(ConfigError, match="blink_f2"):
         parse_budget("blink_f2 >= 0.9", "ert")
+
+
+def test_dsm_space_carries_the_eye_weight_into_the_leaf_codebook(tmp_path):
+    from hwcodesign.errors import ConfigError
+    from hwcodesign.explore.objectives import leaf_codebook_spec
+
+    space = load_space(Path(__file__).resolve().parents[1] / "models" / "explore"
+                       / "dsm_zcu102.yaml")
+    config = space.complete({"pretrained.cascades": 15, "pretrained.trees_per_cascade": 500,
+                             "pretrained.refit_leaves": False, "leaf_codebook.method": "dl",
+                             "leaf_codebook.atoms": 64, "leaf_codebook.nonzeros": 3,
+                             "leaf_codebook.eye_weight": 40, "quant.leaf_bits": 16,
+                             "hls.trees_in_parallel": 8})
+    spec = leaf_codebook_spec(config)
+    assert (spec.atoms, spec.nonzeros, spec.eye_weight) == (64, 3, 40)
+    assert spec.finetune_target == "teacher"
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nkind: ert\nleaf_codebook: {method: [dl], eye_weight: [0, 40]}\n")
+    with pytest.raises(ConfigError, match=r"leaf_codebook.eye_weight must be .*\(0, 1000\]"):
+        load_space(bad)

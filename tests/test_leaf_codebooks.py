@@ -507,3 +507,56 @@ def test_codebook_errors_name_what_and_where(tmp_path):
         estimate(ModelDims.of(fixed), fixed.spec, HLSDesign(leaf_storage="ddr"), "zcu104")
     with pytest.raises(ConfigError, match=r"\['vq', K\]"):
         ModelDims(5, [(8, 2, 20)] * 3, [("pq", 4)] * 3)
+
+
+# ---------------------------------------------------------------------------------------------
+# the eye weight (68-point models)
+
+
+def _coordinate_errors(model, cb):
+    """Squared leaf error over every cascade: (eye coordinates, the other coordinates)."""
+    eye = np.zeros((68, 2), bool)
+    eye[36:48] = True
+    eye = eye.reshape(-1)
+    err = sum(((cb.decoded_leaves(i).astype(np.float64) - c.leaves) ** 2).sum(axis=(0, 1))
+              for i, c in enumerate(model.cascades))
+    return float(err[eye].sum()), float(err[~eye].sum())
+
+
+@pytest.mark.parametrize("spec", [dict(method="vq", codewords=64),
+                                  dict(method="dl", atoms=16, nonzeros=2)])
+def test_eye_weight_trades_other_coordinates_for_the_eyes(spec):
+    # random leaves share little structure, so the trade is modest: measured eye error 0.73x
+    # (VQ) and 0.65x (DL) of the unweighted fit's, the rest 1.12x and 1.15x
+    model = random_model(3, n_landmarks=68, n_cascades=2, n_trees=30, depth=3, pool_size=12)
+    plain = compress_leaves(model, LeafCodebookSpec(**spec))
+    weighted = compress_leaves(model, LeafCodebookSpec(**spec, eye_weight=20.0))
+    eye_plain, rest_plain = _coordinate_errors(model, plain)
+    eye_weighted, rest_weighted = _coordinate_errors(model, weighted)
+    assert eye_weighted < 0.8 * eye_plain
+    assert rest_weighted > 1.05 * rest_plain
+
+
+def test_eye_weight_is_a_fit_of_the_scaled_leaves_scaled_back():
+    model = random_model(4, n_landmarks=68, n_cascades=1, n_trees=20, depth=2, pool_size=12)
+    weights = np.ones((68, 2))
+    weights[36:48] = 5.0
+    weights = weights.reshape(-1)
+    scaled = random_model(4, n_landmarks=68, n_cascades=1, n_trees=20, depth=2, pool_size=12)
+    scaled.cascades[0].leaves = model.cascades[0].leaves.astype(np.float64) * weights
+    spec = dict(method="dl", atoms=5, nonzeros=2)
+    got = compress_leaves(model, LeafCodebookSpec(**spec, eye_weight=5.0)).cascades[0]
+    ref = compress_leaves(scaled, LeafCodebookSpec(**spec)).cascades[0]
+    assert np.array_equal(got.atom_idx, ref.atom_idx)
+    np.testing.assert_allclose(got.coefs, ref.coefs, rtol=1e-5, atol=1e-9)
+    np.testing.assert_allclose(got.atoms * weights[:, None], ref.atoms, rtol=1e-5, atol=1e-9)
+
+
+def test_eye_weight_needs_a_68_point_model_and_a_positive_value():
+    assert LeafCodebookSpec(method="dl", atoms=96, eye_weight=40.0).label() \
+        == "dl L=96 alpha=2 eyes x40"
+    with pytest.raises(ConfigError, match=r"eye_weight = 3.0 needs a 68-point model.*got 5 "
+                                          r"landmarks"):
+        compress_leaves(random_model(0, n_trees=3, depth=2), LeafCodebookSpec(eye_weight=3.0))
+    with pytest.raises(ConfigError, match=r"eye_weight.*\(0, 1000\]"):
+        LeafCodebookSpec(eye_weight=0)

@@ -64,10 +64,11 @@ def leaf_codebook_spec(config: dict):
         return None
     from ..quantize.leaf_codebooks import LeafCodebookSpec
 
+    tuning = {key: cb[key] for key in ("eye_weight", "finetune_target") if key in cb}
     if method == "vq":
-        return LeafCodebookSpec(method="vq", codewords=int(cb.get("codewords", 256)))
+        return LeafCodebookSpec(method="vq", codewords=int(cb.get("codewords", 256)), **tuning)
     return LeafCodebookSpec(method="dl", atoms=int(cb.get("atoms", 64)),
-                            nonzeros=int(cb.get("nonzeros", 2)))
+                            nonzeros=int(cb.get("nonzeros", 2)), **tuning)
 
 
 def train_options(config: dict, num_threads: int) -> dict:

@@ -105,7 +105,10 @@ def _leaf_codebook_schema() -> dict:
     # the spec's own ranges; "none" (no codebook) is a choice of the space only
     return {"method": (constraint_check(Choice(LEAF_CODEBOOK_METHODS)), False),
             **{key: (constraint_check(LeafCodebookSpec.constraint(key)), True)
-               for key in ("codewords", "atoms", "nonzeros")}}
+               for key in ("codewords", "atoms", "nonzeros")},
+            "eye_weight": (constraint_check(LeafCodebookSpec.constraint("eye_weight")), False),
+            "finetune_target": (constraint_check(LeafCodebookSpec.constraint("finetune_target")),
+                                False)}
 
 
 def _hls_schema() -> dict:
@@ -175,6 +178,8 @@ SCHEMAS = {"pretrained": _pretrained_schema, "train": _train_schema, "quant": _q
 CONDITIONS = {"leaf_codebook.codewords": ("leaf_codebook.method", ("vq",)),
               "leaf_codebook.atoms": ("leaf_codebook.method", ("dl",)),
               "leaf_codebook.nonzeros": ("leaf_codebook.method", ("dl",)),
+              "leaf_codebook.eye_weight": ("leaf_codebook.method", ("vq", "dl")),
+              "leaf_codebook.finetune_target": ("leaf_codebook.method", ("vq", "dl")),
               "cnn.c": ("cnn.method", ("dl",)),
               "cnn.alpha": ("cnn.method", ("dl",)),
               **{f"pretrained.{k}": ("pretrained.model", lambda v: not trains_from_scratch(v))

@@ -18,6 +18,13 @@ With T trees of 2^d leaves per cascade, N landmarks and leaf vectors of 2N value
   ``kmeans_plusplus``) on the leaf directions and refined by alternating OMP coding with the
   least-squares dictionary update (MOD, Engan et al. 1999).
 
+Eye weight (``eye_weight=w``, 68-point models): both fits minimise a weighted squared error in
+which the 24 coordinates of the 12 eye landmarks (36-47) count w times (the leaves are scaled
+by the weights, fitted, and the codewords / atoms scaled back).  Eye closure is a few-pixel
+motion of those 12 points; an unweighted fit spends its codewords on the other 56 and averages
+the lids' motion away, so that the compressed model's eye aspect ratio barely drops when the
+eyes close (``benchmarks/dsm_blink_variants.py`` measures it).
+
 Fine-tuning (``samples`` given): cascade after cascade, the training faces (optionally with
 jittered boxes) are run through the coded model so far; each face's leaves in this cascade are
 then known, so the cascade's increment is linear in the shared codebook (VQ: a count of each
@@ -64,6 +71,8 @@ _RANGES = {
     "seed": (0, 2 ** 32 - 1),
 }
 FINETUNE_TARGETS = ("residual", "teacher")
+#: the eye landmarks of the 68-point markup (iBUG 300-W: 36-41 one eye, 42-47 the other)
+EYE_LANDMARKS_68 = range(36, 48)
 
 
 @dataclass(frozen=True)
@@ -83,6 +92,8 @@ class LeafCodebookSpec(Config):
     - ``finetune_jitter``: extra copies of each fine-tuning face with a jittered box (0..1000).
     - ``finetune_ridge``: fine-tuning's ridge weight, relative to the mean diagonal of the
       least-squares normal matrix (> 0; larger stays closer to the fitted codebook).
+    - ``eye_weight``: weight of the eye landmarks' coordinates in the fit's squared error
+      (68-point models only; 1: every coordinate alike; see the module notes).
     - ``seed``: random state of k-means and the dictionary initialisation.
     """
 
@@ -94,13 +105,15 @@ class LeafCodebookSpec(Config):
     finetune_target: str = "residual"
     finetune_ridge: float = 1.0
     finetune_jitter: int = 0
+    eye_weight: float = 1.0
     seed: int = 0
 
     WHAT = "leaf codebook"
     CONSTRAINTS = {"method": Choice(METHODS),
                    **{name: Integer(lo, hi) for name, (lo, hi) in _RANGES.items()},
                    "finetune_target": Choice(FINETUNE_TARGETS),
-                   "finetune_ridge": Real(0, None, closed="neither")}
+                   "finetune_ridge": Real(0, None, closed="neither"),
+                   "eye_weight": Real(0, 1000, closed="right")}
 
     def check_rules(self) -> None:
         """A DL code cannot have more non-zeros than its dictionary has atoms."""
@@ -109,10 +122,10 @@ class LeafCodebookSpec(Config):
                      f"{self.nonzeros!r}")
 
     def label(self) -> str:
-        """Short text, e.g. ``vq K=256`` or ``dl L=64 alpha=2``."""
-        if self.method == "vq":
-            return f"vq K={self.codewords}"
-        return f"dl L={self.atoms} alpha={self.nonzeros}"
+        """Short text, e.g. ``vq K=256``, ``dl L=64 alpha=2`` or ``dl L=96 alpha=2 eyes x40``."""
+        text = (f"vq K={self.codewords}" if self.method == "vq"
+                else f"dl L={self.atoms} alpha={self.nonzeros}")
+        return text if self.eye_weight == 1 else f"{text} eyes x{self.eye_weight:g}"
 
 
 # ------------------------------------------------------------------------------------------
@@ -159,8 +172,8 @@ class VQLeaves:
 @dataclass
 class DLLeaves:
     """One cascade's leaves as sparse codes over a dictionary: ``atoms`` float32 (2N, L) (unit
-    columns after fitting), ``atom_idx`` (T, 2^d, alpha) and ``coefs`` float32 (T, 2^d, alpha);
-    unused slots hold index 0 and coefficient 0."""
+    columns in the fit's weighted norm after fitting), ``atom_idx`` (T, 2^d, alpha) and
+    ``coefs`` float32 (T, 2^d, alpha); unused slots hold index 0 and coefficient 0."""
 
     atoms: np.ndarray
     atom_idx: np.ndarray
@@ -277,14 +290,33 @@ class CompressedLeaves:
 # fitting
 
 
-def _fit_vq(leaves: np.ndarray, spec: LeafCodebookSpec, where: str) -> VQLeaves:
+def coordinate_weights(spec: LeafCodebookSpec, n_landmarks: int) -> np.ndarray | None:
+    """(2N,) float64 weights of the leaf coordinates in the fit's squared error (module
+    notes), or None when every coordinate counts alike; ConfigError for an eye weight on a
+    model whose markup has no known eyes."""
+    if spec.eye_weight == 1:
+        return None
+    if n_landmarks != 68:
+        raise ConfigError(f"leaf codebook: eye_weight = {spec.eye_weight!r} needs a 68-point "
+                          f"model (eyes at landmarks 36-47), got {n_landmarks} landmarks; use 1")
+    weights = np.ones((n_landmarks, 2))
+    weights[EYE_LANDMARKS_68] = spec.eye_weight
+    return weights.reshape(-1)
+
+
+def _fit_vq(leaves: np.ndarray, spec: LeafCodebookSpec, where: str,
+            weights: np.ndarray | None = None) -> VQLeaves:
     t, n_leaves, n2 = leaves.shape
     x = leaves.reshape(-1, n2).astype(np.float64)
+    if weights is not None:
+        x = x * weights
     if spec.codewords > len(x):
         raise ConfigError(f"leaf codebook: codewords = {spec.codewords} is outside its allowed "
                           f"range [2, {len(x)}] for {where} ({t} trees x {n_leaves} leaves)")
     # fewer distinct leaves than K: duplicate codewords (every warning of the fit is silenced)
     codebook, labels = kmeans(x, spec.codewords, seed=spec.seed, silence_all=True)
+    if weights is not None:
+        codebook = codebook / weights
     return VQLeaves(codebook.astype(np.float32), labels.reshape(t, n_leaves))
 
 
@@ -301,9 +333,12 @@ def _dense(index: np.ndarray, value: np.ndarray, size: int) -> np.ndarray:
     return dense_codes(index, value, size)
 
 
-def _fit_dl(leaves: np.ndarray, spec: LeafCodebookSpec, where: str) -> DLLeaves:
+def _fit_dl(leaves: np.ndarray, spec: LeafCodebookSpec, where: str,
+            weights: np.ndarray | None = None) -> DLLeaves:
     t, n_leaves, n2 = leaves.shape
     x = leaves.reshape(-1, n2).astype(np.float64)
+    if weights is not None:
+        x = x * weights
     if spec.atoms > len(x):
         raise ConfigError(f"leaf codebook: atoms = {spec.atoms} is outside its allowed range "
                           f"[1, {len(x)}] for {where} ({t} trees x {n_leaves} leaves)")
@@ -320,6 +355,8 @@ def _fit_dl(leaves: np.ndarray, spec: LeafCodebookSpec, where: str) -> DLLeaves:
         atoms = update_dictionary(atoms, index, value, xs, rule="lstsq")
         index, value = _omp(atoms, xs, spec.nonzeros)
     index = np.where(value != 0, index, 0)                     # an unused slot: atom 0, 0
+    if weights is not None:
+        atoms = atoms / weights[:, None]
     return DLLeaves(atoms.astype(np.float32),
                     index.reshape(t, n_leaves, spec.nonzeros),
                     (value * scale).reshape(t, n_leaves, spec.nonzeros).astype(np.float32))
@@ -334,13 +371,12 @@ def compress_leaves(model: ERTModel, spec: LeafCodebookSpec | dict | None = None
     if not isinstance(model, ERTModel):
         raise ConfigError(f"compress_leaves needs an ERTModel, got {type(model).__name__}")
     spec = LeafCodebookSpec.from_mapping(spec)
+    weights = coordinate_weights(spec, model.n_landmarks)
     start = time.perf_counter()
     coded = []
+    fit = _fit_vq if spec.method == "vq" else _fit_dl
     for c, cas in enumerate(model.cascades):
-        if spec.method == "vq":
-            coded.append(_fit_vq(cas.leaves, spec, f"cascade {c}"))
-        else:
-            coded.append(_fit_dl(cas.leaves, spec, f"cascade {c}"))
+        coded.append(fit(cas.leaves, spec, f"cascade {c}", weights))
     out = CompressedLeaves(spec, model, coded, time.perf_counter() - start)
     if samples is not None:
         out = out.finetune(samples, allow_outside=allow_outside)

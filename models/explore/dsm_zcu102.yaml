@@ -3,7 +3,10 @@
 # design, judged by the blink F1 of the bit-exact fixed-point model on the cached synthetic DSM
 # split (hwcodesign/dsm/split.py: development faces only; the held-out faces are for reports)
 # and by the estimated kernel latency, with every model memory on chip and the ZCU102's
-# resources as budgets (its XCZU9EG has no UltraRAM: the leaves live in BRAM).
+# resources as budgets (its XCZU9EG has no UltraRAM: the leaves live in BRAM).  The whole model
+# (15 x 500, leaves kept) fits on chip only through a DL leaf codebook; with the eye landmarks
+# weighted 40x in its fit (leaf_codebook.eye_weight) and fine-tuned toward the teacher it keeps
+# float dlib-68's blink F1 (benchmarks/dsm_blink_variants.py, CANDIDATES).
 name: dsm-zcu102
 kind: ert
 description: >
@@ -21,8 +24,8 @@ color_by: leaf_codebook.method
 pretrained:
   model: dlib-68
   cascades: [6, 10, 15]
-  trees_per_cascade: [25, 50, 100]
-  refit_leaves: true
+  trees_per_cascade: [25, 50, 100, 500]
+  refit_leaves: [true, false]
   refit_nu: 0.2
 quant:
   leaf_bits: [8, 12, 16]
@@ -31,8 +34,10 @@ quant:
 leaf_codebook:
   method: [none, vq, dl]
   codewords: [64, 256]
-  atoms: [16, 32]
-  nonzeros: [1, 2]
+  atoms: [16, 32, 64, 96]
+  nonzeros: [1, 2, 3]
+  eye_weight: [1, 40]
+  finetune_target: teacher
 hls:
   trees_in_parallel: [1, 2, 4, 8]
   leaf_storage: bram

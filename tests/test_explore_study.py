@@ -301,3 +301,55 @@ def test_the_default_command_runs_the_bundled_space_on_the_shared_faces(tmp_path
     assert faces > 25 if distilled else faces == 25
     report = (out / "results" / "report.md").read_text()
     assert "## Pareto set" in report and "- data: train " in report
+
+
+def test_every_worker_walks_one_grid_order(tmp_path, dlib_faces):
+    # the grid ids a trial records index the sampler's shuffled grid: workers with their own
+    # seeds (other processes, --resume) must still share that order
+    import optuna
+
+    from hwcodesign.explore.space import load_space
+    from hwcodesign.explore.study import make_sampler
+
+    space = load_space(_write_space(tmp_path / "g.yaml", dlib_faces, name="grid",
+                                    sampler="grid", quant={"leaf_bits": [8, 12, 16]},
+                                    hls={"trees_in_parallel": [1, 2, 3]}))
+    orders = []
+    for worker, seed in ((0, None), (1, None), (0, 12345)):
+        study = optuna.create_study(sampler=make_sampler(space, worker, seed),
+                                    directions=space.directions())
+        picks = []
+        for _ in range(5):
+            trial = study.ask()
+            picks.append(tuple(sorted(space.sample(trial).items())))
+            study.tell(trial, [0.0] * len(space.directions()))
+        orders.append(picks)
+    assert orders[0] == orders[1] == orders[2]
+    assert len(set(orders[0])) == 5
+
+
+def test_a_trial_beyond_the_target_is_surplus_unless_it_is_a_retry():
+    import optuna
+
+    from hwcodesign.explore.study import is_surplus, trial_counts
+
+    study = optuna.create_study()
+    for _ in range(2):
+        trial = study.ask()
+        trial.set_user_attr("config", {"x": trial.number})
+        study.tell(trial, 1.0)
+    running = study.ask()                       # number 2, still running
+    late = study.ask()                          # number 3: asked at the same moment
+    assert not is_surplus(study, running.number, 3)
+    assert is_surplus(study, late.number, 3)
+    assert not is_surplus(study, late.number, 4)
+    # a stale trial due for a retry holds its place until the retry is queued
+    study.tell(running, state=optuna.trial.TrialState.FAIL)
+    assert trial_counts(study)["retrying"] == 1
+    assert is_surplus(study, late.number, 3)
+    study.add_trial(optuna.create_trial(state=optuna.trial.TrialState.WAITING,
+                                        system_attrs={"failed_trial": running.number,
+                                                      "retry_history": [running.number]}))
+    assert trial_counts(study)["retrying"] == 0
+    (retry,) = study.get_trials(states=(optuna.trial.TrialState.WAITING,))
+    assert not is_surplus(study, retry.number, 3)

@@ -44,6 +44,10 @@ SPACE_ATTR = "space"
 STOPPED_ATTR = "stopped_early"
 #: consecutive trials repeating measured configurations after which a study stops early
 REPEAT_LIMIT = 50
+#: retries of a stale trial (a killed worker's), and how long after it failed its retry
+#: counts as due (a worker killed between the two leaves none: the study must not wait for it)
+MAX_RETRY = 3
+RETRY_DUE_S = 30.0
 
 
 def _optuna():
@@ -70,7 +74,7 @@ def open_storage(url: str, heartbeat: int = DEFAULT_HEARTBEAT_S):
                           f"{heartbeat!r}")
     from optuna.storages import RetryHeartbeatStaleTrialCallback
 
-    retry = RetryHeartbeatStaleTrialCallback(max_retry=3)
+    retry = RetryHeartbeatStaleTrialCallback(max_retry=MAX_RETRY)
     if url.startswith("journal:"):
         from .journal import HeartbeatJournalStorage, journal_path
 
@@ -124,7 +128,10 @@ def sampler_seed(space_seed: int, worker: int, primary: bool) -> int:
 
 
 def make_sampler(space: SearchSpace, worker: int = 0, seed: int | None = None):
-    """The space's sampler, seeded with ``seed`` (default: ``space.seed + 7919 * worker``)."""
+    """The space's sampler, seeded with ``seed`` (default: ``space.seed + 7919 * worker``);
+    the grid sampler always with ``space.seed``: its seed only shuffles the grid, and the grid
+    ids that the trials record index that one order, which every worker must share (with
+    their own orders two workers ran one point twice and skipped another)."""
     optuna = _optuna()
     seed = sampler_seed(space.seed, worker, True) if seed is None else seed
     if space.sampler == "grid":
@@ -132,7 +139,7 @@ def make_sampler(space: SearchSpace, worker: int = 0, seed: int | None = None):
         if not grid:
             raise ConfigError(f"{space.source}: the grid sampler needs at least one varied "
                               "dimension")
-        return optuna.samplers.GridSampler(grid, seed=seed)
+        return optuna.samplers.GridSampler(grid, seed=space.seed)
     if space.sampler == "random":
         return optuna.samplers.RandomSampler(seed=seed)
     if space.sampler == "nsga2":
@@ -202,21 +209,36 @@ def config_key(config) -> str:
     return json.dumps(config, sort_keys=True, default=str)
 
 
-def trial_counts(study) -> dict:
+def trial_counts(study, before: int | None = None) -> dict:
     """Trials by state; 'repeat' = finished trials (completed or failed with a recorded error)
     whose configuration an earlier trial had finished, 'done' = the finished ones that are
-    not repeats (distinct configurations), 'streak' = repeats since the last new one."""
+    not repeats (distinct configurations), 'streak' = repeats since the last new one,
+    'retrying' = stale trials whose retry is due but not queued yet (another worker is
+    between failing one and queueing its retry: a worker that counted neither would start a
+    trial too many), for :data:`RETRY_DUE_S` after they failed.  ``before``: count only the
+    trials numbered below it."""
+    import datetime
     optuna = _optuna()
     TS = optuna.trial.TrialState
     counts = {"complete": 0, "error": 0, "running": 0, "waiting": 0, "stale": 0, "repeat": 0,
-              "streak": 0}
+              "streak": 0, "retrying": 0}
     seen: set[str] = set()
-    for t in sorted(study.get_trials(deepcopy=False), key=lambda t: t.number):
+    trials = sorted(study.get_trials(deepcopy=False), key=lambda t: t.number)
+    if before is not None:
+        trials = [t for t in trials if t.number < before]
+    retried = {n for t in trials for n in t.system_attrs.get("retry_history", ())}
+    now = datetime.datetime.now()
+    for t in trials:
         finished = t.state == TS.COMPLETE or (t.state == TS.FAIL and "error" in t.user_attrs)
         if t.state == TS.COMPLETE:
             counts["complete"] += 1
         elif t.state == TS.FAIL:
             counts["error" if "error" in t.user_attrs else "stale"] += 1
+            if "error" not in t.user_attrs and t.number not in retried \
+                    and len(t.system_attrs.get("retry_history", ())) < MAX_RETRY \
+                    and t.datetime_complete is not None \
+                    and (now - t.datetime_complete).total_seconds() < RETRY_DUE_S:
+                counts["retrying"] += 1
         elif t.state == TS.RUNNING:
             counts["running"] += 1
         elif t.state == TS.WAITING:
@@ -262,6 +284,18 @@ def stop_reason(space: SearchSpace, counts: dict) -> str | None:
     return None
 
 
+def is_surplus(study, number: int, target: int) -> bool:
+    """Whether trial ``number`` is one too many: the trials numbered below it (finished,
+    running, queued, or due for a retry) already make the study's ``target``.  Workers check
+    the counts before they ask for a trial, but two that check at the same moment both ask;
+    the later-numbered trial then steps back (a retry never does: it replaces a failed one)."""
+    own = [t for t in study.get_trials(deepcopy=False) if t.number == number]
+    if own and "failed_trial" in own[0].system_attrs:
+        return False
+    counts = trial_counts(study, before=number)
+    return counts["done"] + counts["running"] + counts["waiting"] + counts["retrying"] >= target
+
+
 def fail_stale(study, grace_s: float) -> None:
     """Fail trials whose worker stopped sending heartbeats, and queue their retries.
 
@@ -285,7 +319,7 @@ def fail_stale(study, grace_s: float) -> None:
             study.tell(t.number, state=optuna.trial.TrialState.FAIL)
         except (ValueError, RuntimeError, optuna.exceptions.UpdateFinishedTrialError):
             continue  # another worker got there first
-        RetryHeartbeatStaleTrialCallback(max_retry=3)(study, t)
+        RetryHeartbeatStaleTrialCallback(max_retry=MAX_RETRY)(study, t)
 
 
 def run_worker(study, space: SearchSpace, *, out_dir: str | os.PathLike | None,
@@ -300,21 +334,23 @@ def run_worker(study, space: SearchSpace, *, out_dir: str | os.PathLike | None,
     optuna = _optuna()
     evaluator = make_evaluator(space, num_threads)
     label = f"{socket.gethostname()}:{os.getpid()}:w{worker}"
-    objective = make_objective(space, evaluator, out_dir=out_dir, label=label)
     target = int(study.user_attrs.get("trials", space.trials))
+    objective = make_objective(space, evaluator, out_dir=out_dir, label=label,
+                               surplus=lambda s, number: is_surplus(s, number, target))
     finished = 0
     while True:
         fail_stale(study, 3 * heartbeat)
         counts = trial_counts(study)
         # others' running trials may still fail, or belong to a killed worker and be retried
-        if counts["done"] >= target and not counts["waiting"] and not counts["running"]:
+        busy = counts["running"] + counts["retrying"]
+        if counts["done"] >= target and not counts["waiting"] and not busy:
             break
         reason = stop_reason(space, counts) if not counts["waiting"] else None
         if reason is not None:
             study.set_user_attr(STOPPED_ATTR, f"{reason} ({counts['done']} of the target "
                                               f"{target})")
             break
-        if counts["waiting"] or counts["done"] + counts["running"] < target:
+        if counts["waiting"] or counts["done"] + busy < target:
             study.optimize(objective, n_trials=1, catch=(HwcodesignError,),
                            gc_after_trial=False)
             finished += 1

@@ -72,12 +72,22 @@ def first_heartbeat(trial) -> None:
         storage.record_heartbeat(trial._trial_id)
 
 
-def make_objective(space: SearchSpace, evaluator, *, out_dir=None, label: str = ""):
-    """The objective function of a worker (returns the space's objective values)."""
+def make_objective(space: SearchSpace, evaluator, *, out_dir=None, label: str = "",
+                   surplus=None):
+    """The objective function of a worker (returns the space's objective values).
+    ``surplus(study, number)``: whether a trial is one too many for the study's target
+    (:func:`~hwcodesign.explore.study.is_surplus`); such a trial is pruned before any work,
+    with the user attribute ``surplus``."""
 
     def objective(trial):
         first_heartbeat(trial)
         trial.set_user_attr("worker", label)
+        if surplus is not None:
+            if surplus(trial.study, trial.number):
+                import optuna
+
+                trial.set_user_attr("surplus", True)
+                raise optuna.TrialPruned("the study's target is reached by earlier trials")
         config = space.sample(trial)
         trial.set_user_attr("config", config)
         twin = _completed_twin(trial, config)

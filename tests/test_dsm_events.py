@@ -81,7 +81,8 @@ def test_event_times_do_not_depend_on_the_frame_rate():
     assert names.count("yawn") == 1
     alarms = [(dict(e)["alarm"], dict(e)["state"], dict(e)["t"]) for e in events30
               if dict(e)["event"] == "alarm"]
-    assert ("EYES_CLOSED", "on", 13.6) in alarms and ("EYES_CLOSED", "off", 14.0) in alarms
+    # off once the eyes have stayed open reopen_min_s (0.2 s) after the closure
+    assert ("EYES_CLOSED", "on", 13.6) in alarms and ("EYES_CLOSED", "off", 14.2) in alarms
     assert ("DISTRACTED", "on", 22.0) in alarms and ("DISTRACTED", "off", 23.0) in alarms
     assert ("NO_FACE", "on", 31.0) in alarms and ("NO_FACE", "off", 32.0) in alarms
     blinks = [dict(e) for e in events30 if dict(e)["event"] == "blink"]
@@ -99,6 +100,26 @@ def test_eyes_closed_alarm_fires_exactly_at_its_threshold(fps):
     assert not [e for e in events if e.get("alarm") == "EYES_CLOSED"]
     closure = [e for e in events if e["event"] == "long_closure"]
     assert len(closure) == 1 and closure[0]["duration"] == pytest.approx(1.6, abs=1e-9)
+
+
+@pytest.mark.parametrize("fps", [30, 15, 5])
+def test_a_flicker_open_inside_a_closure_does_not_split_it(fps):
+    # closed [1.0, 3.0) but open at [1.6, 1.8) and [2.2, 2.4): with reopen_min_s longer than
+    # those 0.2 s (0.4), one long closure, and the EYES_CLOSED alarm counts on through the
+    # flickers (1.6 s after 1.0), off 0.4 s after the eyes open
+    segments = [(1.0, 1.6, CLOSED), (1.8, 2.2, CLOSED), (2.4, 3.0, CLOSED)]
+    _, _, events = run(script(fps, 5.0, segments), reopen_min_s=0.4)
+    closures = [(e["event"], round(e["start"], 9), round(e["t"], 9)) for e in events
+                if e["event"] in ("blink", "long_closure")]
+    assert closures == [("long_closure", 1.0, 3.0)]
+    alarms = [(e["state"], round(e["t"], 9)) for e in events if e.get("alarm") == "EYES_CLOSED"]
+    assert alarms == [("on", 2.6), ("off", 3.4)]
+    # open for reopen_min_s or longer: three closures, as with 0 (every open frame ends one)
+    for reopen in (0.0, 0.1, 0.2):
+        _, _, events = run(script(fps, 5.0, segments), reopen_min_s=reopen)
+        got = [(round(e["start"], 9), round(e["t"], 9)) for e in events
+               if e["event"] in ("blink", "long_closure")]
+        assert got == [(1.0, 1.6), (1.8, 2.2), (2.4, 3.0)], reopen
 
 
 def test_closed_alarm_frames_counts_consecutive_frames_for_parity():

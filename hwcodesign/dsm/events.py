@@ -8,10 +8,17 @@ Eye state per frame: ``none`` (no face), ``uncertain`` (head turned or pitched b
 uncertain frame is excluded from PERCLOS and never counted as closed: it ends a closure
 without counting it (nothing is known about the eyes meanwhile).
 
-Events (dicts with ``event`` and ``t``): ``blink`` / ``long_closure`` (at the first open frame,
-with ``start`` and ``duration``), ``yawn`` (at its end, with ``start`` and ``duration``),
-``calibrated`` (the open-eye baseline), and ``alarm`` with ``alarm`` (EYES_CLOSED, DROWSY,
-DISTRACTED, NO_FACE, BREAK_SUGGESTED) and ``state`` ``on`` / ``off``.
+A closure ends at its first open frame once the eyes have stayed open ``reopen_min_s``, that is
+at the first frame, open or closed, that comes ``reopen_min_s`` or more after it.  Open frames
+shorter than that inside a closure are a flicker of the landmarks: the closure goes on, and so
+does the EYES_CLOSED alarm (which comes on only at a closed frame).  An uncertain or faceless
+frame before that ends it there.
+
+Events (dicts with ``event`` and ``t``): ``blink`` / ``long_closure`` (``t`` the first open
+frame, with ``start`` and ``duration``; reported at the frame that ends the closure),
+``yawn`` (at its end, with ``start`` and ``duration``), ``calibrated`` (the open-eye
+baseline), and ``alarm`` with ``alarm`` (EYES_CLOSED, DROWSY, DISTRACTED, NO_FACE,
+BREAK_SUGGESTED) and ``state`` ``on`` / ``off``.
 """
 
 from __future__ import annotations
@@ -96,6 +103,7 @@ class DriverStateMachine:
         self.blink_times = EventTimes(o.perclos_window_s)
         self.yawn_times = EventTimes(o.yawn_break_window_s)
         self._closed, self._distracted, self._no_face = _Timer(), _Timer(), _Timer()
+        self._reopened: float | None = None  # first open frame after a closure, not yet final
         self._yawn_since: float | None = None
         self._yawn_counted = False
         self._alarms: dict[str, float] = {}
@@ -161,24 +169,41 @@ class DriverStateMachine:
 
     def _eyes(self, state: str, t: float, events: list) -> None:
         o, timer = self.options, self._closed
-        if state == "open" and timer.since is not None:
-            duration = t - timer.since
-            if duration >= o.long_closure_s - EPS:
-                self.counts["long_closures"] += 1
-                events.append({"event": "long_closure", "t": t, "start": timer.since,
-                               "duration": duration})
-            elif duration >= o.blink_min_s - EPS:
-                self.counts["blinks"] += 1
-                self.blink_durations.append(duration)
-                self.blink_times.add(t)
-                events.append({"event": "blink", "t": t, "start": timer.since,
-                               "duration": duration})
-        timer.update(state == "closed", t)
+        if state == "closed":
+            if self._reopened is not None and t - self._reopened >= o.reopen_min_s - EPS:
+                self._closure(timer.since, self._reopened, events)  # open long enough: ended
+                timer.update(False, t)
+            self._reopened = None  # else open shorter than reopen_min_s: the closure goes on
+            timer.update(True, t)
+        elif timer.since is not None:
+            if self._reopened is None:
+                self._reopened = t
+            if state != "open" or t - self._reopened >= o.reopen_min_s - EPS:
+                if self._reopened < t or state == "open":  # the eyes were seen open
+                    self._closure(timer.since, self._reopened, events)
+                timer.update(False, t)
+                self._reopened = None
         if o.closed_alarm_frames is not None:
             on = timer.since is not None and timer.frames >= o.closed_alarm_frames
         else:
             on = timer.lasted(t, o.closed_alarm_s)
+        # it comes on at a closed frame, and stays on through a flicker until the closure ends
+        on = on and (state == "closed" or "EYES_CLOSED" in self._alarms)
         self._switch("EYES_CLOSED", on, t, events)
+
+    def _closure(self, start: float, end: float, events: list) -> None:
+        """Count the closure ``[start, end)`` (end: its first open frame) as a blink or a long
+        closure (shorter than ``blink_min_s``: neither)."""
+        o, duration = self.options, end - start
+        if duration >= o.long_closure_s - EPS:
+            self.counts["long_closures"] += 1
+            events.append({"event": "long_closure", "t": end, "start": start,
+                           "duration": duration})
+        elif duration >= o.blink_min_s - EPS:
+            self.counts["blinks"] += 1
+            self.blink_durations.append(duration)
+            self.blink_times.add(end)
+            events.append({"event": "blink", "t": end, "start": start, "duration": duration})
 
     def _yawn(self, obs: Observation, t: float, events: list) -> None:
         o = self.options

@@ -32,7 +32,7 @@ import numpy as np
 
 from ..errors import DatasetError
 
-RECIPE = {"version": 1, "split": "dev", "max_faces": 3, "duration_s": 20.0, "fps": 15.0,
+RECIPE = {"version": 2, "split": "dev", "max_faces": 3, "duration_s": 20.0, "fps": 15.0,
           "profile": "drowsy", "width": 320, "height": 240, "eye_px": 50.0, "seed": 0,
           "reference": "dlib-68", "relative_threshold": 0.75, "detector": "auto"}
 METRICS = ("blink_f1", "ear_rmse", "perclos_abs_err", "closed_agreement")

@@ -471,6 +471,27 @@ def test_a_custom_target_is_recorded_so_verify_needs_nothing_else(tmp_path, caps
 
 
 # ------------------------------------------------------------------ 1. cost bounded: images
+def test_png_and_jpeg_headers_read_here_give_pillows_sizes(tmp_path):
+    import io
+
+    from PIL import Image
+
+    from hwcodesign.data.pixel_budget import header_size
+
+    rng = np.random.default_rng(0)
+    image = Image.fromarray((rng.random((37, 53, 3)) * 255).astype(np.uint8))
+    for fmt, kw in (("PNG", {}), ("JPEG", {}), ("JPEG", {"progressive": True}),
+                    ("JPEG", {"exif": b"Exif\x00\x00" + bytes(200)}), ("BMP", {})):
+        buf = io.BytesIO()
+        image.save(buf, fmt, **kw)
+        assert header_size(buf.getvalue()) == (53, 37), (fmt, kw)
+    assert header_size(b"\xff\xd8\xff") is None             # truncated: OpenCV decides
+    assert header_size(b"\x89PNG\r\n\x1a\n\x00") is None
+    faces = sorted((Path(__file__).resolve().parents[1] / "models" / "dlib_faces").glob("*.jpg"))
+    for path in faces:
+        assert header_size(path.read_bytes()) == Image.open(path).size, path.name
+
+
 def test_an_image_over_the_pixel_budget_is_refused_from_its_header(tmp_path, capsys):
     """A 249 KB all-zero PNG of 16000 x 16000 pixels cost 3.3 GB in predict, test and train
     (7.8 GB and 96 s in data distill)."""

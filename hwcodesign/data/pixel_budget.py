@@ -21,8 +21,55 @@ MAX_IMAGE_PIXELS = 1 << 26
 MAX_IMAGE_BYTES = 256 << 20
 
 
+_PNG = b"\x89PNG\r\n\x1a\n"
+#: JPEG start-of-frame markers (they carry the frame's size): C0-CF but DHT, JPG and DAC
+_JPEG_SOF = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
+
+
+def _png_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) of a PNG's IHDR chunk, or None."""
+    if len(data) < 24 or data[12:16] != b"IHDR":
+        return None
+    return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+
+
+def _jpeg_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) of a JPEG's first start-of-frame segment, or None."""
+    i = 2
+    while i + 4 <= len(data):
+        if data[i] != 0xFF:
+            return None
+        marker = data[i + 1]
+        if marker == 0xFF:           # fill byte
+            i += 1
+            continue
+        if marker in (0x01, *range(0xD0, 0xD8)):  # no length field
+            i += 2
+            continue
+        length = int.from_bytes(data[i + 2:i + 4], "big")
+        if length < 2:
+            return None
+        if marker in _JPEG_SOF:
+            if i + 9 > len(data):
+                return None
+            return (int.from_bytes(data[i + 7:i + 9], "big"),
+                    int.from_bytes(data[i + 5:i + 7], "big"))
+        if marker == 0xDA:           # the scan starts before any frame header: malformed
+            return None
+        i += 2 + length
+    return None
+
+
 def header_size(data: bytes) -> tuple[int, int] | None:
-    """(width, height) from an encoded image's header, or None when it cannot be told."""
+    """(width, height) from an encoded image's header, or None when it cannot be told.  PNG
+    and JPEG headers are read here (a few bytes; importing Pillow and its plugins cost a
+    short training run 60 ms in every fresh process), any other format with Pillow."""
+    if data.startswith(_PNG):
+        return _png_size(data)
+    if data.startswith(b"\xff\xd8"):
+        size = _jpeg_size(data)
+        if size is not None:
+            return size
     try:
         import warnings
 

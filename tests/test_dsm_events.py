@@ -58,10 +58,8 @@ def test_event_times_do_not_depend_on_the_frame_rate():
     frames, so it is left out here: perclos_alarm high.)"""
     results = {}
     for fps in (30, 15, 5):
-        # reopen_min_s a multiple of 0.2 s too (the default 0.3 s is reached at 14.3 at 30 and
-        # 15 fps but at 14.4 at 5 fps: the first frame at or past it)
         machine, states, events = run(script(fps, 40.0, SCENARIO), perclos_window_s=10.0,
-                                      perclos_alarm=0.9, reopen_min_s=0.2)
+                                      perclos_alarm=0.9)
         perclos = {round(s_t, 6): s.perclos for s_t, s in
                    ((f.t, s) for f, s in zip(script(fps, 40.0, SCENARIO), states))
                    if abs(s_t - round(s_t)) < 1e-9}
@@ -83,8 +81,8 @@ def test_event_times_do_not_depend_on_the_frame_rate():
     assert names.count("yawn") == 1
     alarms = [(dict(e)["alarm"], dict(e)["state"], dict(e)["t"]) for e in events30
               if dict(e)["event"] == "alarm"]
-    # off once the eyes have stayed open reopen_min_s (0.2 s) after the closure
-    assert ("EYES_CLOSED", "on", 13.6) in alarms and ("EYES_CLOSED", "off", 14.2) in alarms
+    # off once the eyes have stayed open reopen_min_s (0.4 s) after the closure
+    assert ("EYES_CLOSED", "on", 13.6) in alarms and ("EYES_CLOSED", "off", 14.4) in alarms
     assert ("DISTRACTED", "on", 22.0) in alarms and ("DISTRACTED", "off", 23.0) in alarms
     assert ("NO_FACE", "on", 31.0) in alarms and ("NO_FACE", "off", 32.0) in alarms
     blinks = [dict(e) for e in events30 if dict(e)["event"] == "blink"]

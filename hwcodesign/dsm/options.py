@@ -33,7 +33,7 @@ class DSMOptions(Config):
       of consecutive closed frames, for parity with the deliverable's counter.
     - ``long_closure_s`` 0.5: a closure at least this long is a long closure, a shorter one
       (of at least ``blink_min_s`` 0.0) a blink.
-    - ``reopen_min_s`` 0.3: a closure ends only when the eyes stay open this long (shorter
+    - ``reopen_min_s`` 0.4: a closure ends only when the eyes stay open this long (shorter
       open runs inside it are landmark flicker; the closure goes on through them).
     - ``calibrate_s`` 10: the driver's open-eye EAR is the ``open_ear_percentile`` (90th)
       percentile of the certain EAR values of the first ``calibrate_s`` seconds (``baseline``
@@ -84,7 +84,7 @@ class DSMOptions(Config):
     closed_alarm_frames: int | None = None
     long_closure_s: float = 0.5
     blink_min_s: float = 0.0
-    reopen_min_s: float = 0.3
+    reopen_min_s: float = 0.4
     calibrate_s: float = 10.0
     baseline: str = "calibrate"
     open_ear_percentile: float = 90.0

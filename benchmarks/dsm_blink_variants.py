@@ -220,6 +220,7 @@ def main(argv=None) -> int:
     # 3. variants
     base = ref_model.ert
     grid = [{"pretrained.cascades": c, "pretrained.trees_per_cascade": t, "quant.leaf_bits": b,
+             "pretrained.refit_leaves": True,
              "leaf_codebook.method": "none", "hls.trees_in_parallel": 8,
              "hls.leaf_storage": "bram"}
             for c, t, b in ((15, 100, 8), (15, 50, 12), (10, 50, 8))]

@@ -201,6 +201,18 @@ def test_leaf_codebook_trials_count_their_decode_and_shrink_the_model(dlib_faces
     # the DL decode is one 2N x L product per cascade
     assert dl.metrics["macs"] - plain.metrics["macs"] == 6 * 2 * 68 * 8
     assert dl.metrics["model_bytes"] < plain.metrics["model_bytes"] / 4
+    # a trial's eye weight reaches the fit: the weighted codebook decodes other leaves
+    from hwcodesign.explore.objectives import build_fixed
+
+    config = space.complete({**small, "leaf_codebook.method": "dl", "leaf_codebook.atoms": 8,
+                             "leaf_codebook.nonzeros": 1})
+    _, _, flat = build_fixed(plain.artifacts["model"], config, None)
+    _, fixed, eyes = build_fixed(plain.artifacts["model"], {**config,
+                                                           "leaf_codebook.eye_weight": 40},
+                                 None)
+    assert (flat.spec.eye_weight, eyes.spec.eye_weight) == (1.0, 40)
+    assert not np.array_equal(flat.decoded_leaves(0), eyes.decoded_leaves(0))
+    assert fixed.spec.atom_bits == 16
     with pytest.raises(ConfigError, match="leaf_storage = 'ddr' is not available"):
         ev.evaluate(space.complete({**small, "leaf_codebook.method": "vq",
                                     "leaf_codebook.codewords": 16, "hls.leaf_storage": "ddr"}))

@@ -54,6 +54,7 @@ def trial_records(study) -> list[dict]:
             "model_file": res.get("model_file"),
             "retry_of": t.system_attrs.get("failed_trial"),
             "duplicate_of": ua.get("duplicate_of"),
+            "surplus": bool(ua.get("surplus", False)),
             "duration_s": duration,
         })
     return out
@@ -269,6 +270,8 @@ def _summary_lines(records: list[dict], space: SearchSpace, study_name: str,
     for r in records:
         key = r["state"] if r["state"] != "FAIL" else ("FAIL (error)" if r["error"]
                                                          else "FAIL (worker lost)")
+        if r.get("surplus"):
+            key = "PRUNED (one too many: workers asked at once)"
         states[key] = states.get(key, 0) + 1
     return [f"- study: `{study_name}`, kind {space.kind}, target `{space.target}`, sampler "
             f"{space.sampler}, seed {space.seed}",

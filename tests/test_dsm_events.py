@@ -122,6 +122,17 @@ def test_a_flicker_open_inside_a_closure_does_not_split_it(fps):
         assert got == [(1.0, 1.6), (1.8, 2.2), (2.4, 3.0)], reopen
 
 
+def test_a_closure_whose_eyes_reopened_just_before_the_end_still_counts():
+    # open again at 4.8, the clip ends at 5.0: less than reopen_min_s, yet the eyes were seen
+    machine, _, events = run(script(30, 5.0, [(4.5, 4.8, CLOSED)]))
+    assert [(e["event"], round(e["start"], 9), round(e["t"], 9)) for e in events
+            if e["event"] in ("blink", "long_closure")] == [("blink", 4.5, 4.8)]
+    assert machine.summary()["blinks"] == 1
+    # still closed at the end: nothing is known about its end, so it is not counted
+    _, _, events = run(script(30, 5.0, [(4.5, 5.1, CLOSED)]))
+    assert not [e for e in events if e["event"] in ("blink", "long_closure")]
+
+
 def test_closed_alarm_frames_counts_consecutive_frames_for_parity():
     frames = script(30, 6.0, [(1.0, 4.0, CLOSED)])
     _, states, events = run(frames, closed_alarm_frames=48)

@@ -254,11 +254,17 @@ class DriverStateMachine:
 
     # -- the end -------------------------------------------------------------------------
     def finish(self) -> list:
-        """Close every open alarm and yawn at the last frame's time; the events this makes."""
+        """Close every open alarm and yawn at the last frame's time, and count a closure whose
+        eyes had reopened (for less than ``reopen_min_s``) when the frames ran out; the events
+        this makes."""
         events: list = []
         if self.last_t is None:
             return events
         t = self.last_t
+        if self._reopened is not None and self._closed.since is not None:
+            self._closure(self._closed.since, self._reopened, events)
+            self._closed.update(False, t)
+            self._reopened = None
         if self._yawn_since is not None and self._yawn_counted:
             events.append({"event": "yawn", "t": t, "start": self._yawn_since,
                            "duration": t - self._yawn_since})

@@ -139,6 +139,11 @@ def test_closed_alarm_frames_counts_consecutive_frames_for_parity():
     on = [e for e in events if e.get("alarm") == "EYES_CLOSED" and e["state"] == "on"]
     assert [e["t"] for e in on] == [pytest.approx((30 + 47) / 30)]  # the 48th closed frame
     assert "EYES_CLOSED" not in states[30 + 46].alarms and "EYES_CLOSED" in states[77].alarms
+    # the counter is the deliverable's: one open frame starts it again (no flicker rule)
+    frames = script(30, 6.0, [(1.0, 2.0, CLOSED), (2.0 + 1 / 30, 4.0, CLOSED)])
+    _, states, events = run(frames, closed_alarm_frames=48)
+    on = [e for e in events if e.get("alarm") == "EYES_CLOSED" and e["state"] == "on"]
+    assert [e["t"] for e in on] == [pytest.approx((61 + 47) / 30)]
 
 
 def test_uncertain_frames_are_excluded_from_perclos_and_never_closed():

@@ -11,7 +11,8 @@ without counting it (nothing is known about the eyes meanwhile).
 A closure ends at its first open frame once the eyes have stayed open ``reopen_min_s``, that is
 at the first frame, open or closed, that comes ``reopen_min_s`` or more after it.  Open frames
 shorter than that inside a closure are a flicker of the landmarks: the closure goes on, and so
-does the EYES_CLOSED alarm (which comes on only at a closed frame).  An uncertain or faceless
+does the EYES_CLOSED alarm (which comes on only at a closed frame; ``closed_alarm_frames``, the
+deliverable's counter, counts consecutive closed frames instead).  An uncertain or faceless
 frame before that ends it there.
 
 Events (dicts with ``event`` and ``t``): ``blink`` / ``long_closure`` (``t`` the first open
@@ -104,6 +105,7 @@ class DriverStateMachine:
         self.yawn_times = EventTimes(o.yawn_break_window_s)
         self._closed, self._distracted, self._no_face = _Timer(), _Timer(), _Timer()
         self._reopened: float | None = None  # first open frame after a closure, not yet final
+        self._closed_run = 0  # consecutive closed frames (closed_alarm_frames counts these)
         self._yawn_since: float | None = None
         self._yawn_counted = False
         self._alarms: dict[str, float] = {}
@@ -183,12 +185,12 @@ class DriverStateMachine:
                     self._closure(timer.since, self._reopened, events)
                 timer.update(False, t)
                 self._reopened = None
-        if o.closed_alarm_frames is not None:
-            on = timer.since is not None and timer.frames >= o.closed_alarm_frames
-        else:
-            on = timer.lasted(t, o.closed_alarm_s)
-        # it comes on at a closed frame, and stays on through a flicker until the closure ends
-        on = on and (state == "closed" or "EYES_CLOSED" in self._alarms)
+        self._closed_run = self._closed_run + 1 if state == "closed" else 0
+        if o.closed_alarm_frames is not None:  # the deliverable's counter: consecutive frames
+            on = self._closed_run >= o.closed_alarm_frames
+        else:  # on at a closed frame, and on through a flicker until the closure ends
+            on = timer.lasted(t, o.closed_alarm_s) \
+                and (state == "closed" or "EYES_CLOSED" in self._alarms)
         self._switch("EYES_CLOSED", on, t, events)
 
     def _closure(self, start: float, end: float, events: list) -> None:

@@ -78,15 +78,12 @@ class _Timer:
 
     def __init__(self):
         self.since: float | None = None
-        self.frames = 0
 
     def update(self, condition: bool, t: float) -> None:
-        if condition:
-            if self.since is None:
-                self.since, self.frames = t, 0
-            self.frames += 1
-        else:
-            self.since, self.frames = None, 0
+        if not condition:
+            self.since = None
+        elif self.since is None:
+            self.since = t
 
     def lasted(self, t: float, seconds: float) -> bool:
         return self.since is not None and t - self.since >= seconds - EPS

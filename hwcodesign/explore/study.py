@@ -209,23 +209,26 @@ def config_key(config) -> str:
     return json.dumps(config, sort_keys=True, default=str)
 
 
-def trial_counts(study, before: int | None = None) -> dict:
+def trial_counts(study) -> dict:
     """Trials by state; 'repeat' = finished trials (completed or failed with a recorded error)
     whose configuration an earlier trial had finished, 'done' = the finished ones that are
     not repeats (distinct configurations), 'streak' = repeats since the last new one,
     'retrying' = stale trials whose retry is due but not queued yet (another worker is
     between failing one and queueing its retry: a worker that counted neither would start a
-    trial too many), for :data:`RETRY_DUE_S` after they failed.  ``before``: count only the
-    trials numbered below it."""
+    trial too many), for :data:`RETRY_DUE_S` after they failed."""
+    return _counts(study.get_trials(deepcopy=False))
+
+
+def _counts(trials) -> dict:
+    """:func:`trial_counts` of a list of frozen trials."""
     import datetime
+
     optuna = _optuna()
     TS = optuna.trial.TrialState
     counts = {"complete": 0, "error": 0, "running": 0, "waiting": 0, "stale": 0, "repeat": 0,
               "streak": 0, "retrying": 0}
     seen: set[str] = set()
-    trials = sorted(study.get_trials(deepcopy=False), key=lambda t: t.number)
-    if before is not None:
-        trials = [t for t in trials if t.number < before]
+    trials = sorted(trials, key=lambda t: t.number)
     retried = {n for t in trials for n in t.system_attrs.get("retry_history", ())}
     now = datetime.datetime.now()
     for t in trials:
@@ -289,10 +292,10 @@ def is_surplus(study, number: int, target: int) -> bool:
     running, queued, or due for a retry) already make the study's ``target``.  Workers check
     the counts before they ask for a trial, but two that check at the same moment both ask;
     the later-numbered trial then steps back (a retry never does: it replaces a failed one)."""
-    own = [t for t in study.get_trials(deepcopy=False) if t.number == number]
-    if own and "failed_trial" in own[0].system_attrs:
+    trials = study.get_trials(deepcopy=False)
+    if any(t.number == number and "failed_trial" in t.system_attrs for t in trials):
         return False
-    counts = trial_counts(study, before=number)
+    counts = _counts([t for t in trials if t.number < number])
     return counts["done"] + counts["running"] + counts["waiting"] + counts["retrying"] >= target
 
 

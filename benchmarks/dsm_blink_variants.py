@@ -118,11 +118,27 @@ def host_share_ms(fallback, repeats: int = 3, max_frames: int = 300) -> dict:
         runs = [monitor(video, model="dlib-68", backend="float", max_frames=max_frames)
                 ["latency_ms"] for _ in range(repeats)]
         lat = {k: min(r[k] for r in runs) for k in ("decode", "detect", "track", "metrics")}
-        out = {"video": Path(video).name, "stages_ms": lat, "host_ms": sum(lat.values()),
+        out = {"video": Path(video).name, "runs": repeats, "stages_ms": lat,
+               "host_ms": sum(lat.values()),
                "camera_host_ms": sum(v for k, v in lat.items() if k != "decode")}
         if best is None or out["host_ms"] > best["host_ms"]:
             best = out
     return best
+
+
+def codebook_variant(name: str, model, spec, samples=None):
+    """A fixed-point variant of ``model`` with the leaf codebook ``spec`` (fine-tuned on
+    ``samples`` when given), every memory in BRAM and 8 tree lanes."""
+    from hwcodesign.cost import HLSDesign
+    from hwcodesign.dsm.compare import Variant
+    from hwcodesign.dsm.models import model_from_memory
+    from hwcodesign.quantize import QuantSpec, quantize_ert
+    from hwcodesign.quantize.leaf_codebooks import compress_leaves
+
+    cb = compress_leaves(model, spec, samples=samples)
+    fixed = quantize_ert(model, QuantSpec(), leaf_codebook=cb)
+    return Variant(name, model_from_memory(name, cb.float_model(), fixed), "fixed", fixed=fixed,
+                   design=HLSDesign(trees_in_parallel=8, leaf_storage="bram"))
 
 
 def fine_tune_faces():
@@ -138,11 +154,8 @@ def fine_tune_faces():
 def candidates(ref_model, dev_clips, held_clips, relative_threshold: float, progress) -> list:
     """Step 4: every :data:`CANDIDATES` codebook of the whole dlib-68 against float dlib-68 on
     the development and held-out clips (rows of both, float first)."""
-    from hwcodesign.cost import HLSDesign
     from hwcodesign.dsm.compare import Variant, compare
-    from hwcodesign.dsm.models import model_from_memory
-    from hwcodesign.quantize import QuantSpec, quantize_ert
-    from hwcodesign.quantize.leaf_codebooks import LeafCodebookSpec, compress_leaves
+    from hwcodesign.quantize.leaf_codebooks import LeafCodebookSpec
 
     faces, what = fine_tune_faces()
     progress(f"candidates fine-tune on {len(faces)} faces: {what}")
@@ -151,12 +164,8 @@ def candidates(ref_model, dev_clips, held_clips, relative_threshold: float, prog
         t0 = time.perf_counter()
         spec = LeafCodebookSpec(method="dl", atoms=atoms, nonzeros=nonzeros,
                                 eye_weight=EYE_WEIGHT, finetune_target="teacher")
-        cb = compress_leaves(ref_model.ert, spec, samples=faces)
-        fixed = quantize_ert(ref_model.ert, QuantSpec(), leaf_codebook=cb)
         name = f"DL {atoms}x{nonzeros} eyes x{EYE_WEIGHT:g} (dlib-68)"
-        variants.append(Variant(name, model_from_memory(name, cb.float_model(), fixed), "fixed",
-                                fixed=fixed,
-                                design=HLSDesign(trees_in_parallel=8, leaf_storage="bram")))
+        variants.append(codebook_variant(name, ref_model.ert, spec, faces))
         progress(f"{name}: codebook and fine-tune {time.perf_counter() - t0:.0f} s")
     out = {}
     for label, clips in (("dev", dev_clips), ("heldout", held_clips)):
@@ -182,7 +191,7 @@ def main(argv=None) -> int:
     from hwcodesign.dsm.models import load_model, model_from_memory
     from hwcodesign.dsm.synth import load_base_faces
     from hwcodesign.dsm.synth.realism import format_realism, realism_check
-    from hwcodesign.quantize import QuantSpec, quantize_ert
+    from hwcodesign.quantize import QuantSpec
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -240,21 +249,16 @@ def main(argv=None) -> int:
     cb_model = base if args.codebook_base == "dlib-68" else cb_point["model"]
     cb_label = "dlib-68" if args.codebook_base == "dlib-68" else \
         f"explorer {c['pretrained.cascades']}x{c['pretrained.trees_per_cascade']}"
-    from hwcodesign.cost import HLSDesign
-    from hwcodesign.quantize.leaf_codebooks import LeafCodebookSpec, compress_leaves
+    from hwcodesign.quantize.leaf_codebooks import LeafCodebookSpec
 
     for spec in (LeafCodebookSpec(method="vq", codewords=64),
                  LeafCodebookSpec(method="vq", codewords=256),
                  LeafCodebookSpec(method="dl", atoms=16, nonzeros=2),
                  LeafCodebookSpec(method="dl", atoms=32, nonzeros=2)):
         t0 = time.perf_counter()
-        cb = compress_leaves(cb_model, spec)
-        fixed = quantize_ert(cb_model, QuantSpec(), leaf_codebook=cb)
         size = f"{spec.codewords}" if spec.method == "vq" else f"{spec.atoms}x{spec.nonzeros}"
         name = f"{spec.method.upper()} {size} ({cb_label})"
-        variants.append(Variant(name, model_from_memory(name, cb.float_model(), fixed),
-                                "fixed", fixed=fixed,
-                                design=HLSDesign(trees_in_parallel=8, leaf_storage="bram")))
+        variants.append(codebook_variant(name, cb_model, spec))
         _log(f"{name}: codebook {time.perf_counter() - t0:.0f} s")
     for q in front:
         c = q["config"]
@@ -300,8 +304,9 @@ def main(argv=None) -> int:
     report["goals"] = goals
     report["seconds"] = time.perf_counter() - started
     stages = ", ".join(f"{k} {v:.2f}" for k, v in host["stages_ms"].items())
-    lines = ["", f"host share here ({host['video']}, least of 3 runs): {host['host_ms']:.2f} "
-             f"ms/frame ({stages}) x {A53_FACTOR:g} (Cortex-A53 factor, an assumption) = "
+    lines = ["", f"host share here ({host['video']}, least of {host['runs']} runs): "
+             f"{host['host_ms']:.2f} ms/frame ({stages}) x {A53_FACTOR:g} (Cortex-A53 factor, "
+             f"an assumption) = "
              f"{host['host_ms'] * A53_FACTOR:.1f} ms on the ZCU102's A53 (estimate); from a "
              f"camera (no decode) {host['camera_host_ms'] * A53_FACTOR:.1f} ms"]
     for g in goals:

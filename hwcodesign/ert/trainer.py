@@ -279,11 +279,18 @@ class ERTTrainer:
         p = len(c)
         cdf = np.empty(p * p, dtype=np.float64)
         rows = max(1, (1 << 20) // max(1, p))
-        total = 0.0
+        total, scale = 0.0, -self.options.lambda_
         for a in range(0, p, rows):
             b = min(a + rows, p)
-            dist = np.sqrt(((c[a:b, None, :] - c[None, :, :]) ** 2).sum(axis=2))
-            w = np.exp(-dist / self.options.lambda_)
+            # exp(-sqrt(dx^2 + dy^2) / lambda), in place (the same roundings as the formula)
+            w = c[a:b, None, 0] - c[None, :, 0]
+            dy = c[a:b, None, 1] - c[None, :, 1]
+            w *= w
+            dy *= dy
+            w += dy
+            np.sqrt(w, out=w)
+            w /= scale
+            np.exp(w, out=w)
             w[np.arange(b - a), np.arange(a, b)] = 0.0
             flat = w.ravel()
             flat[0] += total               # carry the running sum into the block

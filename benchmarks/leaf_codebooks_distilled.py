@@ -3,13 +3,19 @@ teacher on its held-out sources (hwcodesign/explore/default_data.py).
 
 Models: dlib's 68-point model, a cut of it with re-fitted leaves (10 cascades x 50 trees, the
 best of the default exploration) and a model trained from scratch on the distilled faces (8
-cascades x 50 trees, depth 4).  For each, the fixed-point NME (bit-exact emulator, default
-QuantSpec: 16-bit leaves with a 4-bit shift per leaf) with plain leaves and with each codebook,
+cascades x 50 trees, depth 4).  For each, the fixed-point NME (bit-exact emulator) with plain
+leaves (default QuantSpec: 16-bit leaves with a 4-bit shift per leaf) and with each codebook,
 before and after fine-tuning on the distilled training faces (``finetune_target`` residual:
-the teacher's labels; teacher: the uncompressed model's increments), the leaf memory's payload
-as the cost model sizes it and the compression (plain leaf bits / codebook leaf bits).
+the teacher's labels; teacher: the uncompressed model's increments; trajectory: the
+uncompressed model's shapes, with DL's coefficients refitted too), the leaf memory's payload as
+the cost model sizes it and the compression (plain leaf bits / codebook leaf bits).  DL rows
+are measured twice: at the default QuantSpec (16-bit atoms and codes) and at ``NARROW`` (8-bit
+atoms and codes, shapes Q16, or Q14 / Q12 where the codes' scale leaves Q16 no room: the
+coded model's shapes need no more; plain leaves at those fractions lose next to nothing
+either, see the ``plain Q..`` rows).
 
-Goal (issue 14): DL at >= 30x leaf compression within 1.15x the NME of plain 16-bit leaves.
+Goal (issue 14): DL at >= 30x leaf compression within 1.15x the NME of plain 16-bit leaves; the
+last lines name, per model, the most accurate DL row at >= 30x.
 
     python benchmarks/leaf_codebooks_distilled.py [--models dlib-68 cut trained] [--quick]
 """
@@ -19,12 +25,14 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from hwcodesign.cost import HLSDesign, ModelDims, Widths, estimate
 from hwcodesign.cost.ert_structure import LEAF_MEMORIES
+from hwcodesign.errors import ConfigError
 from hwcodesign.ert import load_dat
 from hwcodesign.ert.refit import refit_leaves
 from hwcodesign.ert.trainer import ERTTrainer
@@ -36,9 +44,16 @@ from hwcodesign.resources import resolve_model
 from hwcodesign.verify import emulate, to_pixels
 
 CODEBOOKS = [dict(method="dl", atoms=64, nonzeros=2), dict(method="dl", atoms=32, nonzeros=2),
+             dict(method="dl", atoms=24, nonzeros=2), dict(method="dl", atoms=16, nonzeros=2),
              dict(method="dl", atoms=128, nonzeros=4), dict(method="vq", codewords=256)]
 FINETUNES = [None, dict(finetune_target="residual", finetune_jitter=1, finetune_ridge=0.01),
-             dict(finetune_target="teacher", finetune_jitter=1, finetune_ridge=0.01)]
+             dict(finetune_target="teacher", finetune_jitter=1, finetune_ridge=0.01),
+             dict(finetune_target="trajectory", finetune_jitter=1, finetune_ridge=0.01)]
+#: the narrow DL widths (see the module notes): 8-bit atoms and codes, shapes at the first of
+#: these fractions that the codes' scales leave room for (a right shift from atoms x codes)
+NARROW_SHAPE_FRACS = (16, 14, 12)
+NARROW = QuantSpec(shape_frac=NARROW_SHAPE_FRACS[0], atom_bits=8, code_bits=8)
+GOAL_COMPRESSION, GOAL_RATIO = 30.0, 1.15
 
 
 def models(names, train):
@@ -68,23 +83,46 @@ def measure(model, cb, faces, qspec) -> tuple[float, int]:
     return value, sum(m["bits"] for m in est.memories if m["name"] in LEAF_MEMORIES)
 
 
+def measure_narrow(model, cb, faces):
+    """(NME, leaf memory bits, shape fraction) at the NARROW widths, or None where even the
+    last fraction leaves the codes no room."""
+    for frac in NARROW_SHAPE_FRACS:
+        try:
+            return (*measure(model, cb, faces, replace(NARROW, shape_frac=frac)), frac)
+        except ConfigError:
+            continue
+    return None
+
+
+def finetune_spec(config: dict, ft: dict) -> LeafCodebookSpec:
+    """The codebook with fine-tuning ``ft`` (the trajectory goal refits DL's codes too)."""
+    codes = config["method"] == "dl" and ft["finetune_target"] == "trajectory"
+    return LeafCodebookSpec.from_mapping({**config, **ft, "finetune_codes": codes})
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--models", nargs="+", default=["dlib-68", "cut", "trained"],
                         choices=["dlib-68", "cut", "trained"])
-    parser.add_argument("--quick", action="store_true", help="DL L=64 alpha=2 only")
+    parser.add_argument("--quick", action="store_true", help="DL L=24 alpha=2 only")
     args = parser.parse_args()
     faces = load_face_sets({"train": "default", "validation": "default"})
     print(f"train: {faces.description['train']}\nvalidation: {faces.description['validation']}")
     qspec = QuantSpec()
-    head = (f"{'model':<22}{'leaves':<16}{'fine-tune':<10}{'fit s':>7}{'NME fixed':>10}"
-            f"{'x plain':>8}{'leaf kB':>9}{'compress':>9}")
-    print(head)
+    print(f"{'':<38}{'16-bit atoms, codes':>34}{'NARROW':>24}")
+    print(f"{'model':<22}{'leaves':<16}{'fine-tune':<11}{'fit s':>6}{'NME':>9}{'x plain':>8}"
+          f"{'leaf kB':>9}{'compress':>9}{'NME':>9}{'x plain':>8}{'compress':>9}{'shape':>5}")
+    goals = []
     for name, model in models(args.models, faces.train).items():
         plain, plain_bits = measure(model, None, faces, qspec)
-        print(f"{name:<22}{'plain 16-bit':<16}{'':<10}{0:>7.1f}{plain:>10.5f}{1:>8.3f}"
+        print(f"{name:<22}{'plain 16-bit':<16}{'':<11}{0:>6.1f}{plain:>9.5f}{1:>8.3f}"
               f"{plain_bits / 8e3:>9.1f}{1:>9.1f}", flush=True)
-        for config in CODEBOOKS[:1] if args.quick else CODEBOOKS:
+        for frac in NARROW_SHAPE_FRACS:   # what the shapes' fraction alone costs
+            value, _ = measure(model, None, faces, replace(NARROW, shape_frac=frac))
+            print(f"{'':<22}{f'plain Q{frac}':<16}{'':<11}{'':>6}{value:>9.5f}"
+                  f"{value / plain:>8.3f}", flush=True)
+        best = None
+        for config in [CODEBOOKS[2]] if args.quick else CODEBOOKS:
             base = LeafCodebookSpec.from_mapping(config)
             start = time.perf_counter()
             fitted = compress_leaves(model, base)
@@ -92,15 +130,39 @@ def main() -> None:
             for ft in FINETUNES:
                 cb, label, seconds = fitted, "none", fit_s
                 if ft is not None:
+                    spec = finetune_spec(config, ft)
                     start = time.perf_counter()
-                    cb = fitted.finetune(faces.train, LeafCodebookSpec.from_mapping(
-                        {**config, **ft}))
+                    cb = fitted.finetune(faces.train, spec)
                     seconds = time.perf_counter() - start
-                    label = ft["finetune_target"]
+                    label = ("traj+codes" if spec.finetune_codes else ft["finetune_target"])
                 value, bits = measure(model, cb, faces, qspec)
-                print(f"{'':<22}{base.label():<16}{label:<10}{seconds:>7.1f}{value:>10.5f}"
-                      f"{value / plain:>8.3f}{bits / 8e3:>9.1f}{plain_bits / bits:>9.1f}",
-                      flush=True)
+                row = (f"{'':<22}{base.label():<16}{label:<11}{seconds:>6.1f}{value:>9.5f}"
+                       f"{value / plain:>8.3f}{bits / 8e3:>9.1f}{plain_bits / bits:>9.1f}")
+                rows = [(value, bits)]
+                if base.method == "dl":
+                    got = measure_narrow(model, cb, faces)
+                    if got is None:   # these codes need wider fields
+                        row += f"{'no fit':>30}"
+                    else:
+                        narrow, narrow_bits, frac = got
+                        rows.append((narrow, narrow_bits))
+                        row += (f"{narrow:>9.5f}{narrow / plain:>8.3f}"
+                                f"{plain_bits / narrow_bits:>9.1f}{f'Q{frac}':>5}")
+                    for v, b in rows:
+                        if plain_bits / b >= GOAL_COMPRESSION and (best is None or v < best[0]):
+                            best = (v, b, base.label(), label, "16-bit" if b == bits
+                                    else f"NARROW Q{frac}")
+                print(row, flush=True)
+        goals.append((name, plain, plain_bits, best))
+    print(f"\ngoal: DL at >= {GOAL_COMPRESSION:g}x within {GOAL_RATIO}x plain's NME")
+    for name, plain, plain_bits, best in goals:
+        if best is None:
+            print(f"  {name}: no DL row reaches {GOAL_COMPRESSION:g}x")
+            continue
+        v, b, leaves, ft, widths = best
+        ratio = v / plain
+        print(f"  {name}: {leaves}, {ft}, {widths}: {plain_bits / b:.1f}x at {ratio:.3f}x plain "
+              f"-> {'met' if ratio <= GOAL_RATIO else 'missed'}")
 
 
 if __name__ == "__main__":

@@ -411,3 +411,24 @@ def test_the_objective_beats_before_it_writes_anything(tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         study.optimize(make_objective(KilledWhileSampling(), None, label="w0"), n_trials=1)
     assert seen == {"beats": [(study.trials[0]._trial_id,)], "worker": "w0"}
+
+
+def test_a_space_sets_the_codebook_fine_tuning_and_refuses_bad_values():
+    from hwcodesign.explore.objectives import leaf_codebook_spec
+
+    space = space_from_mapping({"name": "x", "kind": "ert", "leaf_codebook": {
+        "method": ["vq", "dl"], "codewords": 16, "atoms": 8, "nonzeros": 2,
+        "finetune_target": "trajectory", "finetune_codes": True, "finetune_ridge": 0.01,
+        "finetune_jitter": 1}})
+    dl = leaf_codebook_spec(space.complete({"leaf_codebook.method": "dl"}))
+    vq = leaf_codebook_spec(space.complete({"leaf_codebook.method": "vq"}))
+    assert (dl.finetune_target, dl.finetune_codes, dl.finetune_ridge, dl.finetune_jitter) \
+        == ("trajectory", True, 0.01, 1)
+    # the coefficients exist only for DL: a VQ trial leaves them out rather than failing
+    assert (vq.method, vq.finetune_target, vq.finetune_codes) == ("vq", "trajectory", False)
+    for key, value, words in (("finetune_codes", 1, "true or false"),
+                              ("finetune_target", "labels", "trajectory"),
+                              ("finetune_ridge", 0, "> 0")):
+        with pytest.raises(ConfigError, match=f"leaf_codebook.{key}.*{words}"):
+            space_from_mapping({"name": "x", "kind": "ert",
+                                "leaf_codebook": {"method": "dl", key: value}})

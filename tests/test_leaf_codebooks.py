@@ -59,7 +59,9 @@ def random_faces(seed: int, count: int = 6):
     (dict(method="dl", atoms=0), ["atoms", "[1, 4096]"]),
     (dict(method="dl", atoms=4, nonzeros=5), ["nonzeros", "atoms = 4"]),
     (dict(finetune_ridge=0.0), ["finetune_ridge", "> 0"]),
-    (dict(finetune_target="labels"), ["finetune_target", "residual, teacher"]),
+    (dict(finetune_target="labels"), ["finetune_target", "residual, teacher, trajectory"]),
+    (dict(finetune_codes=1), ["finetune_codes", "true or false"]),
+    (dict(method="vq", finetune_codes=True), ["finetune_codes", "method 'dl'"]),
     (dict(finetune_jitter=-1), ["finetune_jitter", "[0, 1000]"]),
     (dict(dl_iterations=True), ["dl_iterations"]),
 ])
@@ -273,6 +275,115 @@ def test_finetune_refuses_samples_of_another_landmark_count(dlib_faces):
         compress_leaves(model, LeafCodebookSpec(codewords=4), samples=[1, 2])
 
 
+def _train_batch(xml, jitter: int = 0):
+    from hwcodesign.quantize.leaf_codebooks import _training_faces
+
+    return _training_faces(xml, jitter, 0, False, need_landmarks=False)[0]
+
+
+def _cascade0_leaves(model, batch):
+    cas = model.cascades[0]
+    cur = np.broadcast_to(model.mean_shape, (batch.n_faces,) + model.mean_shape.shape).copy()
+    return leaf_assignments(batch.features(model.mean_shape, cur, cas.anchor_idx, cas.deltas),
+                            cas)
+
+
+@pytest.mark.parametrize("per_solve", [2048, 24])
+def test_code_refit_is_the_ridge_least_squares_of_the_leaf_coefficients(dlib_faces, monkeypatch,
+                                                                        per_solve):
+    """With one solve, the refitted coefficients are the ridge solution written out here as a
+    dense design (faces x coordinates rows, one column per coefficient slot); in groups of
+    trees (Gauss-Seidel, ``per_solve`` slots) the squared error to the goal still only falls."""
+    from hwcodesign.quantize import leaf_codebooks as lc
+
+    monkeypatch.setattr(lc, "_MAX_SLOTS_PER_SOLVE", per_solve)
+    model = random_model(12, n_landmarks=68, n_cascades=1, n_trees=12, depth=3, pool_size=40)
+    code = compress_leaves(model, LeafCodebookSpec(method="dl", atoms=6, nonzeros=2,
+                                                   dl_iterations=2)).cascades[0]
+    batch = _train_batch(dlib_faces / "training_with_face_landmarks.xml", jitter=3)
+    leaf_of = _cascade0_leaves(model, batch)
+    goal = np.random.default_rng(0).normal(0, 0.01, (batch.n_faces, 136))
+    ridge = 0.05
+    new = lc._refit_codes(code, leaf_of, goal, ridge)
+    assert np.array_equal(new.atom_idx, code.atom_idx) and new.atoms is code.atoms
+
+    def error(c):
+        return float(((c.design(leaf_of) @ c.basis.astype(np.float64) - goal) ** 2).sum())
+
+    assert error(new) < error(code)
+    if per_solve < 12 * 8 * 2:
+        return
+    trees, leaves, alpha = code.atom_idx.shape
+    design = np.zeros((batch.n_faces, 136, trees * leaves * alpha))
+    atoms = code.atoms.astype(np.float64)
+    for f in range(batch.n_faces):
+        for t in range(trees):
+            for k in range(alpha):
+                slot = (t * leaves + leaf_of[f, t]) * alpha + k
+                design[f, :, slot] += atoms[:, code.atom_idx[t, leaf_of[f, t], k]]
+    x = design.reshape(-1, design.shape[2])
+    normal = x.T @ x
+    diag = np.diag(normal)
+    mu = ridge * diag[diag > 0].mean()
+    old = code.coefs.reshape(-1).astype(np.float64)
+    want = np.linalg.solve(normal + mu * np.eye(len(normal)), x.T @ goal.reshape(-1) + mu * old)
+    assert np.allclose(new.coefs.reshape(-1), want, rtol=1e-4, atol=1e-7)
+
+
+def test_unit_atoms_keep_the_leaves():
+    from hwcodesign.quantize.leaf_codebooks import DLLeaves
+
+    model = structured_model(4, atoms=4)
+    code = compress_leaves(model, LeafCodebookSpec(method="dl", atoms=4, nonzeros=2)).cascades[0]
+    scale = np.array([3.0, 0.5, 1.0, 7.0], np.float32)
+    grown = DLLeaves(code.atoms * scale, code.atom_idx, code.coefs / scale[code.atom_idx])
+    unit = grown.unit_atoms()
+    assert np.allclose(np.linalg.norm(unit.atoms, axis=0), 1.0, atol=1e-6)
+    assert np.allclose(unit.decode(), grown.decode(), rtol=1e-5, atol=1e-9)
+    assert np.allclose(unit.decode(), code.decode(), rtol=1e-5, atol=1e-9)
+
+
+def test_trajectory_finetune_of_an_exact_codebook_keeps_the_model(dlib5_head, dlib_faces):
+    """The trajectory goal of an exact codebook is what the codebook already gives, cascade
+    after cascade: fine-tuning changes nothing (a goal off by one cascade would)."""
+    leaves = [np.unique(c.leaves.reshape(-1, c.leaves.shape[2]), axis=0) for c in
+              dlib5_head.cascades]
+    k = min(len(u) for u in leaves)
+    from hwcodesign.ert.model import ERTModel
+
+    model = ERTModel(dlib5_head.mean_shape, [c for c in dlib5_head.cascades])
+    for cas, table in zip(model.cascades, leaves):   # k distinct leaves per cascade
+        flat = cas.leaves.reshape(-1, cas.leaves.shape[2])
+        keep = {row.tobytes(): i % k for i, row in enumerate(table)}
+        cas.leaves = table[:k][[keep[row.tobytes()] for row in flat]].reshape(cas.leaves.shape)
+    xml = dlib_faces / "training_with_face_landmarks.xml"
+    spec = LeafCodebookSpec(codewords=k, finetune_target="trajectory", finetune_ridge=0.01)
+    tuned = compress_leaves(model, spec, samples=xml)
+    for c, cas in enumerate(model.cascades):
+        assert np.allclose(tuned.decoded_leaves(c), cas.leaves, atol=1e-6)
+
+
+def test_trajectory_finetune_tracks_the_source_better_than_the_teacher_goal(dlib5_head,
+                                                                            dlib_faces):
+    """Over both cascades of the 5-point head, the trajectory goal (which takes back what the
+    first coded cascade missed) leaves the training faces' final shapes nearer the source
+    model's than the teacher goal, for VQ and for DL with its codes refitted."""
+    xml = dlib_faces / "training_with_face_landmarks.xml"
+    from hwcodesign.data import group_by_image, load_gray, load_imglab
+
+    items = [(load_gray(path), np.array([s.box for s in group], np.int64))
+             for path, group in group_by_image([s for s in load_imglab(xml) if not s.ignore])]
+    source = np.asarray(ShapePredictor(dlib5_head).predict_many(items))
+    for base in (dict(codewords=8), dict(method="dl", atoms=4, nonzeros=1, finetune_codes=True)):
+        err = {}
+        for goal in ("teacher", "trajectory"):
+            spec = LeafCodebookSpec(**base, finetune_target=goal, finetune_ridge=0.01,
+                                    finetune_jitter=2)
+            pred = ShapePredictor(compress_leaves(dlib5_head, spec, samples=xml).float_model())
+            err[goal] = float(((np.asarray(pred.predict_many(items)) - source) ** 2).mean())
+        assert err["trajectory"] < err["teacher"], (base, err)
+
+
 # ---------------------------------------------------------------------------------------------
 # the integer path: quantize -> emulator -> HLS kernel -> verify
 
@@ -421,6 +532,9 @@ KERNEL_CASES = {
                          dict(acc_overflow="wrap", atom_bits=14, code_bits=14,
                               code_acc_bits=24), dict(trees_in_parallel=4, ap_types=True),
                          None),
+    "dl-8bit-atoms-and-codes": (dict(n_landmarks=5, n_cascades=2, n_trees=9, depth=3),
+                                dict(method="dl", atoms=6, nonzeros=2),
+                                dict(shape_frac=16, atom_bits=8, code_bits=8), {}, None),
     "dl-saturating-16bit": (dict(n_landmarks=2, n_cascades=2, n_trees=6, depth=2),
                             dict(method="dl", atoms=3, nonzeros=1),
                             dict(shape_bits=16, shape_frac=12, mean_frac=12, coef_bits=16,

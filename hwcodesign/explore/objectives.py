@@ -20,7 +20,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..verify.ert_project import MAC_KEYS
-from .schema import trains_from_scratch
+from .schema import CODEBOOK_TUNING_KEYS, trains_from_scratch
 from .space import SearchSpace, quant_fields, section
 
 
@@ -64,7 +64,7 @@ def leaf_codebook_spec(config: dict):
         return None
     from ..quantize.leaf_codebooks import LeafCodebookSpec
 
-    tuning = {key: cb[key] for key in ("eye_weight", "finetune_target") if key in cb}
+    tuning = {key: cb[key] for key in CODEBOOK_TUNING_KEYS if key in cb}
     if method == "vq":
         return LeafCodebookSpec(method="vq", codewords=int(cb.get("codewords", 256)), **tuning)
     return LeafCodebookSpec(method="dl", atoms=int(cb.get("atoms", 64)),

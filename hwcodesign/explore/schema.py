@@ -17,6 +17,9 @@ from ..config import Boolean, Choice, Constraint, Integer, Real, String, check_v
 from ..errors import ConfigError
 
 LEAF_CODEBOOK_METHODS = ("none", "vq", "dl")
+#: leaf_codebook keys that go to LeafCodebookSpec as they are (besides the sizes)
+CODEBOOK_TUNING_KEYS = ("eye_weight", "finetune_target", "finetune_codes", "finetune_ridge",
+                        "finetune_jitter")
 CNN_MODELS = ("digits",)
 #: ``quant.coordinate_bits``: shape_bits with shape_frac = bits - 4
 COORDINATE_BITS = Integer(16, 32)
@@ -106,9 +109,8 @@ def _leaf_codebook_schema() -> dict:
     return {"method": (constraint_check(Choice(LEAF_CODEBOOK_METHODS)), False),
             **{key: (constraint_check(LeafCodebookSpec.constraint(key)), True)
                for key in ("codewords", "atoms", "nonzeros")},
-            "eye_weight": (constraint_check(LeafCodebookSpec.constraint("eye_weight")), False),
-            "finetune_target": (constraint_check(LeafCodebookSpec.constraint("finetune_target")),
-                                False)}
+            **{key: (constraint_check(LeafCodebookSpec.constraint(key)), False)
+               for key in CODEBOOK_TUNING_KEYS}}
 
 
 def _hls_schema() -> dict:
@@ -178,8 +180,9 @@ SCHEMAS = {"pretrained": _pretrained_schema, "train": _train_schema, "quant": _q
 CONDITIONS = {"leaf_codebook.codewords": ("leaf_codebook.method", ("vq",)),
               "leaf_codebook.atoms": ("leaf_codebook.method", ("dl",)),
               "leaf_codebook.nonzeros": ("leaf_codebook.method", ("dl",)),
-              "leaf_codebook.eye_weight": ("leaf_codebook.method", ("vq", "dl")),
-              "leaf_codebook.finetune_target": ("leaf_codebook.method", ("vq", "dl")),
+              **{f"leaf_codebook.{key}": ("leaf_codebook.method", ("vq", "dl"))
+                 for key in CODEBOOK_TUNING_KEYS if key != "finetune_codes"},
+              "leaf_codebook.finetune_codes": ("leaf_codebook.method", ("dl",)),
               "cnn.c": ("cnn.method", ("dl",)),
               "cnn.alpha": ("cnn.method", ("dl",)),
               **{f"pretrained.{k}": ("pretrained.model", lambda v: not trains_from_scratch(v))

@@ -30,6 +30,12 @@ first ``trees_per_cascade`` trees, optionally with every leaf re-fitted on the t
 (``refit_leaves``, shrinkage ``refit_nu``); the ``train`` parameters apply only to
 ``model: none`` trials.
 
+``leaf_codebook``: ``method`` (none | vq | dl), ``codewords`` (VQ), ``atoms`` and ``nonzeros``
+(DL), and the :class:`~hwcodesign.quantize.leaf_codebooks.LeafCodebookSpec` fields
+``eye_weight``, ``finetune_target`` (residual | teacher | trajectory), ``finetune_ridge``,
+``finetune_jitter`` and ``finetune_codes`` (DL only); every codebook is fine-tuned on the
+trial's training faces.
+
 ``kind: cnn`` spaces have a ``cnn`` section instead of ``train``/``quant``/``leaf_codebook``/
 ``hls``: ``model`` (digits), ``method`` (vq | dl), ``subspace_dim`` (N'), ``ratio`` (rho: one
 dimension, or a mapping of layer names / fnmatch patterns to dimensions, later keys winning),

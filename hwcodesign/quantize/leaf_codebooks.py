@@ -28,11 +28,26 @@ eyes close (``benchmarks/dsm_blink_variants.py`` measures it).
 Fine-tuning (``samples`` given): cascade after cascade, the training faces (optionally with
 jittered boxes) are run through the coded model so far; each face's leaves in this cascade are
 then known, so the cascade's increment is linear in the shared codebook (VQ: a count of each
-codeword, DL: the summed code lambda).  The codebook (VQ codewords, DL dictionary) is refitted
-by ridge-regularised least squares to the training residuals (target shape minus current
-shape; ``finetune_target="residual"``) or to what the source cascade adds for the same faces
-and leaves (``"teacher"``: distillation, which needs no landmarks), the ridge pulling it towards
-the fitted codebook.  The leaf-to-codeword assignments and the DL codes stay fixed.
+codeword, DL: the summed code lambda) and, for DL, in every leaf's coefficients.  The codebook
+(VQ codewords, DL dictionary) is refitted by ridge-regularised least squares, the ridge pulling
+it towards the fitted codebook, to one of three goals (``finetune_target``):
+
+- ``"residual"``: the training residual, target shape minus current shape (needs landmarks);
+- ``"teacher"``: what the source cascade adds for the same faces and leaves (distillation; no
+  landmarks needed);
+- ``"trajectory"``: the source model's own shape after this cascade, run on the same faces,
+  minus the coded model's current shape (distillation that also takes back the error the
+  earlier coded cascades left, while each cascade keeps the share of the work the source gave
+  it; the residual goal instead asks every cascade for the whole remaining error, which the
+  source's shrunken cascades never made, and overshoots).
+
+With ``finetune_codes`` (DL) every leaf's coefficients are refitted first, by the same ridge
+least squares with the atoms and their choice per leaf fixed: a face's increment is
+sum over its leaves' slots of coefficient * atom, so the normal matrix of the slots is the
+faces' co-occurrence count of two slots times the inner product of their atoms.  Up to
+``_MAX_SLOTS_PER_SOLVE`` slots are solved at once, larger cascades in consecutive groups of
+trees, each against what the others leave (one Gauss-Seidel pass).  The leaf-to-codeword
+assignments and the DL atom choices stay fixed.
 
 The integer form of both (widths, rounding, overflow) is :func:`hwcodesign.quantize.quantize_ert`
 with ``leaf_codebook=``; see :mod:`hwcodesign.quantize.fixed_ert`.
@@ -54,7 +69,7 @@ from ..codebook_fit import (
     unit_columns,
     update_dictionary,
 )
-from ..config import Choice, Config, Integer, Real
+from ..config import Boolean, Choice, Config, Integer, Real
 from ..errors import ConfigError, DatasetError
 from ..ert.model import Cascade, ERTModel
 from .scaling import most_frac, per_leaf_scales, to_fixed
@@ -70,7 +85,7 @@ _RANGES = {
     "finetune_jitter": (0, 1000),
     "seed": (0, 2 ** 32 - 1),
 }
-FINETUNE_TARGETS = ("residual", "teacher")
+FINETUNE_TARGETS = ("residual", "teacher", "trajectory")
 #: the eye landmarks of the 68-point markup (iBUG 300-W: 36-41 one eye, 42-47 the other)
 EYE_LANDMARKS_68 = range(36, 48)
 
@@ -86,9 +101,13 @@ class LeafCodebookSpec(Config):
     - ``dl_iterations``: DL, passes of least-squares dictionary update + OMP coding after the
       k-means++ seeding (0..200).
     - ``finetune_target``: what fine-tuning fits a cascade's increment to: ``"residual"`` (the
-      training residual, target shape minus current shape) or ``"teacher"`` (the source
-      model's increment for the same faces and leaves: distillation, no labels needed beyond
-      the boxes' faces).
+      training residual, target shape minus current shape), ``"teacher"`` (the source model's
+      increment for the same faces and leaves) or ``"trajectory"`` (the source model's shape
+      after the cascade minus the current one); the last two are distillation, needing no
+      labels beyond the boxes' faces (see the module notes).
+    - ``finetune_codes``: DL, also refit every leaf's coefficients (atoms and their choice
+      fixed) before the dictionary; with ``"residual"`` only the faces with every landmark
+      count for it.
     - ``finetune_jitter``: extra copies of each fine-tuning face with a jittered box (0..1000).
     - ``finetune_ridge``: fine-tuning's ridge weight, relative to the mean diagonal of the
       least-squares normal matrix (> 0; larger stays closer to the fitted codebook).
@@ -103,6 +122,7 @@ class LeafCodebookSpec(Config):
     nonzeros: int = 2
     dl_iterations: int = 20
     finetune_target: str = "residual"
+    finetune_codes: bool = False
     finetune_ridge: float = 1.0
     finetune_jitter: int = 0
     eye_weight: float = 1.0
@@ -112,14 +132,19 @@ class LeafCodebookSpec(Config):
     CONSTRAINTS = {"method": Choice(METHODS),
                    **{name: Integer(lo, hi) for name, (lo, hi) in _RANGES.items()},
                    "finetune_target": Choice(FINETUNE_TARGETS),
+                   "finetune_codes": Boolean(),
                    "finetune_ridge": Real(0, None, closed="neither"),
                    "eye_weight": Real(0, 1000, closed="right")}
 
     def check_rules(self) -> None:
-        """A DL code cannot have more non-zeros than its dictionary has atoms."""
+        """A DL code cannot have more non-zeros than its dictionary has atoms; only DL leaves
+        have coefficients to refit."""
         self.require(self.method != "dl" or self.nonzeros <= self.atoms,
                      f"nonzeros must be an integer in [1, atoms = {self.atoms}], got "
                      f"{self.nonzeros!r}")
+        self.require(self.method == "dl" or not self.finetune_codes,
+                     "finetune_codes = true needs method 'dl' (VQ leaves store an index, no "
+                     "coefficient to refit)")
 
     def label(self) -> str:
         """Short text, e.g. ``vq K=256``, ``dl L=64 alpha=2`` or ``dl L=96 alpha=2 eyes x40``."""
@@ -172,7 +197,8 @@ class VQLeaves:
 @dataclass
 class DLLeaves:
     """One cascade's leaves as sparse codes over a dictionary: ``atoms`` float32 (2N, L) (unit
-    columns in the fit's weighted norm after fitting), ``atom_idx`` (T, 2^d, alpha) and
+    columns in the fit's weighted norm after fitting, in the plain norm after fine-tuning),
+    ``atom_idx`` (T, 2^d, alpha) and
     ``coefs`` float32 (T, 2^d, alpha); unused slots hold index 0 and coefficient 0."""
 
     atoms: np.ndarray
@@ -216,6 +242,16 @@ class DLLeaves:
     def basis(self) -> np.ndarray:
         """(L, 2N): the rows a face's increment combines."""
         return self.atoms.T
+
+    def unit_atoms(self) -> DLLeaves:
+        """The same leaves with every non-zero atom scaled to unit norm and its coefficients
+        by the inverse (a refitted dictionary drifts in scale; fixed point wants its atoms
+        alike, so that one fraction serves them all)."""
+        norm = np.linalg.norm(self.atoms.astype(np.float64), axis=0)
+        norm = np.where(norm > 1e-30, norm, 1.0)
+        coefs = self.coefs.astype(np.float64) * norm[self.atom_idx]
+        return DLLeaves((self.atoms / norm).astype(np.float32), self.atom_idx,
+                        coefs.astype(np.float32))
 
 
 @dataclass
@@ -453,44 +489,105 @@ def _training_faces(samples, jitter: int, seed: int, allow_outside: bool,
 
 def _finetune(model: ERTModel, coded: list, samples, spec: LeafCodebookSpec,
               allow_outside: bool) -> list:
-    teacher = spec.finetune_target == "teacher"
+    goal_kind = spec.finetune_target
     batch, points = _training_faces(samples, spec.finetune_jitter, spec.seed, allow_outside,
-                                    need_landmarks=not teacher)
+                                    need_landmarks=goal_kind == "residual")
     n, faces = model.n_landmarks, batch.n_faces
-    if teacher:   # the source model is the label: every coordinate of every face counts
-        present = np.ones((faces, 2 * n), bool)
-    else:
+    if goal_kind == "residual":
         if points.shape[1] != n:
             raise DatasetError(f"fine-tuning samples have {points.shape[1]} landmarks, the "
                                f"model {n}")
         target = batch.to_unit(points).reshape(faces, 2 * n).astype(np.float64)
         present = np.isfinite(target)
         target[~present] = 0
+    else:   # the source model is the label: every coordinate of every face counts
+        present = np.ones((faces, 2 * n), bool)
     mean = model.mean_shape
     cur = np.broadcast_to(mean, (faces, n, 2)).astype(np.float32).copy()
+    source = cur.copy()   # the source model's own shape ("trajectory")
     out = []
     for cas, code in zip(model.cascades, coded):
         feat = batch.features(mean, cur, cas.anchor_idx, cas.deltas)
         leaf_of = leaf_assignments(feat, cas)
-        h = code.design(leaf_of)                                      # (F, K)
-        if teacher:   # what the source cascade adds at these shapes
-            goal = cas.leaves.astype(np.float64)[np.arange(cas.n_trees), leaf_of].sum(axis=1)
+        if goal_kind == "teacher":   # what the source cascade adds at these shapes
+            goal = _source_increment(cas, leaf_of)
+        elif goal_kind == "trajectory":   # where the source model itself is after this cascade
+            src_feat = batch.features(mean, source, cas.anchor_idx, cas.deltas)
+            step = _source_increment(cas, leaf_assignments(src_feat, cas)).astype(np.float32)
+            source = (source.reshape(faces, 2 * n) + step).reshape(source.shape)
+            goal = (source - cur).reshape(faces, 2 * n).astype(np.float64)
         else:
             goal = target - cur.reshape(faces, 2 * n)
-        basis = code.basis.astype(np.float64)                         # (K, 2N)
-        new = np.empty_like(basis)
-        for cols in _column_groups(present):
-            rows = present[:, cols[0]]
-            hr = h[rows]
-            gram = hr.T @ hr
-            mu = spec.finetune_ridge * max(float(np.trace(gram)) / len(gram), 1e-300)
-            rhs = hr.T @ goal[rows][:, cols] + mu * basis[:, cols]
-            new[:, cols] = np.linalg.solve(gram + mu * np.eye(len(gram)), rhs)
-        code = code.with_basis(new)
+        if spec.finetune_codes:
+            whole = present.all(axis=1)
+            if whole.any():
+                code = _refit_codes(code, leaf_of[whole], goal[whole], spec.finetune_ridge)
+        code = _refit_basis(code, code.design(leaf_of), goal, present, spec.finetune_ridge)
+        if code.method == "dl":
+            code = code.unit_atoms()
         out.append(code)
-        step = (h @ code.basis.astype(np.float64)).astype(np.float32)
+        step = (code.design(leaf_of) @ code.basis.astype(np.float64)).astype(np.float32)
         cur = (cur.reshape(faces, 2 * n) + step).reshape(cur.shape)
     return out
+
+
+def _source_increment(cas: Cascade, leaf_of: np.ndarray) -> np.ndarray:
+    """(F, 2N) float64: what the source cascade's leaves ``leaf_of`` (F, T) add."""
+    return cas.leaves.astype(np.float64)[np.arange(cas.n_trees), leaf_of].sum(axis=1)
+
+
+def _refit_basis(code, h: np.ndarray, goal: np.ndarray, present: np.ndarray, ridge: float):
+    """``code`` with its codebook (VQ codewords, DL dictionary) refitted to ``goal`` (F, 2N)
+    through the design ``h`` (F, K), coordinate group by coordinate group of ``present``."""
+    basis = code.basis.astype(np.float64)                         # (K, 2N)
+    new = np.empty_like(basis)
+    for cols in _column_groups(present):
+        rows = present[:, cols[0]]
+        hr = h[rows]
+        gram = hr.T @ hr
+        mu = ridge * max(float(np.trace(gram)) / len(gram), 1e-300)
+        rhs = hr.T @ goal[rows][:, cols] + mu * basis[:, cols]
+        new[:, cols] = np.linalg.solve(gram + mu * np.eye(len(gram)), rhs)
+    return code.with_basis(new)
+
+
+#: most coefficient slots one least-squares solve of :func:`_refit_codes` takes (its normal
+#: matrix is this squared in float64: 32 MB)
+_MAX_SLOTS_PER_SOLVE = 2048
+
+
+def _refit_codes(code: DLLeaves, leaf_of: np.ndarray, goal: np.ndarray,
+                 ridge: float) -> DLLeaves:
+    """``code`` with every leaf's coefficients refitted to ``goal`` (F, 2N) for the faces'
+    leaves ``leaf_of`` (F, T), atoms and atom choices fixed (module notes): consecutive groups
+    of trees of at most ``_MAX_SLOTS_PER_SOLVE`` slots, each solved against what the others
+    leave; a slot no face reaches keeps its coefficient (the ridge)."""
+    from scipy import sparse
+
+    trees, n_leaves, alpha = code.atom_idx.shape
+    faces = len(leaf_of)
+    atoms = code.atoms.astype(np.float64).T                              # (L, 2N)
+    coefs = code.coefs.astype(np.float64)
+    left = goal - code.design(leaf_of) @ atoms                           # what is still missed
+    per_solve = max(1, _MAX_SLOTS_PER_SOLVE // (n_leaves * alpha))
+    for first in range(0, trees, per_solve):
+        t = np.arange(first, min(first + per_solve, trees))
+        slots = len(t) * n_leaves * alpha
+        col = ((np.arange(len(t)) * n_leaves)[None, :, None] + leaf_of[:, t, None]) * alpha \
+            + np.arange(alpha)                                           # (F, t, alpha)
+        h = sparse.csr_matrix((np.ones(col.size), col.reshape(-1),
+                               np.arange(0, col.size + 1, len(t) * alpha)), shape=(faces, slots))
+        a = atoms[code.atom_idx[t].reshape(-1)]                          # (slots, 2N)
+        old = coefs[t].reshape(-1)
+        goal_here = left + h @ (old[:, None] * a)
+        gram = (h.T @ h).toarray() * (a @ a.T)
+        diag = np.diag(gram)
+        mu = ridge * max(float(diag[diag > 0].mean()) if (diag > 0).any() else 0.0, 1e-300)
+        rhs = ((h.T @ goal_here) * a).sum(axis=1) + mu * old
+        new = np.linalg.solve(gram + mu * np.eye(slots), rhs)
+        left = goal_here - h @ (new[:, None] * a)
+        coefs[t] = new.reshape(len(t), n_leaves, alpha)
+    return DLLeaves(code.atoms, code.atom_idx, coefs.astype(np.float32))
 
 
 def _column_groups(present: np.ndarray) -> list[np.ndarray]:

@@ -34,6 +34,11 @@ leaf_codebook:
   codewords: [16, 64, 256]
   atoms: [8, 16, 32]
   nonzeros: [1, 2]
+  # every codebook is fine-tuned on the training faces toward the float model's own shapes,
+  # DL's coefficients with its dictionary (benchmarks/leaf_codebooks_distilled.py)
+  finetune_target: trajectory
+  finetune_codes: true
+  finetune_ridge: 0.01
 hls:
   trees_in_parallel: [1, 4]
   leaf_storage: [bram, uram]

@@ -111,7 +111,7 @@ def main() -> None:
     qspec = QuantSpec()
     print(f"{'':<38}{'16-bit atoms, codes':>34}{'NARROW':>24}")
     print(f"{'model':<22}{'leaves':<16}{'fine-tune':<11}{'fit s':>6}{'NME':>9}{'x plain':>8}"
-          f"{'leaf kB':>9}{'compress':>9}{'NME':>9}{'x plain':>8}{'compress':>9}{'shape':>5}")
+          f"{'leaf kB':>9}{'compress':>9}{'NME':>9}{'x plain':>8}{'compress':>9}{'shape':>6}")
     goals = []
     for name, model in models(args.models, faces.train).items():
         plain, plain_bits = measure(model, None, faces, qspec)
@@ -147,7 +147,7 @@ def main() -> None:
                         narrow, narrow_bits, frac = got
                         rows.append((narrow, narrow_bits))
                         row += (f"{narrow:>9.5f}{narrow / plain:>8.3f}"
-                                f"{plain_bits / narrow_bits:>9.1f}{f'Q{frac}':>5}")
+                                f"{plain_bits / narrow_bits:>9.1f}{f'Q{frac}':>6}")
                     for v, b in rows:
                         if plain_bits / b >= GOAL_COMPRESSION and (best is None or v < best[0]):
                             best = (v, b, base.label(), label, "16-bit" if b == bits

@@ -93,6 +93,18 @@ def test_deterministic_for_a_seed_and_thread_count(train_xml):
     assert a == b and a != c
 
 
+def test_candidate_draws_do_not_depend_on_the_block_size(train_xml, monkeypatch):
+    """Trees' split candidates are drawn a block of trees at a time: blocks of one tree, of
+    a few and of a whole cascade give the same model (one stream of uniforms)."""
+    options = dict(SMALL, num_trees_per_cascade_level=7, random_seed=4)
+    whole = encode_dat(ERTTrainer(**options).fit(train_xml))
+    nodes = (2 ** ERTTrainer(**options).options.tree_depth - 1) \
+        * ERTTrainer(**options).options.num_test_splits
+    for trees in (1, 3):
+        monkeypatch.setattr(ERTTrainer, "DRAW_BLOCK", trees * nodes)
+        assert encode_dat(ERTTrainer(**options).fit(train_xml)) == whole, trees
+
+
 def test_numpy_fallback_trains_the_same_model(train_xml, monkeypatch):
     if trainer_module._native is None:
         pytest.skip("C helper not built")

@@ -210,8 +210,8 @@ class ERTTrainer:
                 rows = np.arange(a, min(a + self.CHUNK, len(face_of)))
                 feat[rows] = samples.select(rows).features(
                     mean, state.current(rows).reshape(-1, n, 2), anchor, deltas)
-            pair_cdf = self._pair_cdf(coords)
-            trees = [self._fit_tree(rng, feat, state, pair_cdf)
+            draws = self._tree_draws(rng, self._pair_cdf(coords), o.num_trees_per_cascade_level)
+            trees = [self._fit_tree(feat, state, *next(draws))
                      for _ in progress.cascade(c, lambda: _train_error(state, samples))]
             cascades.append(Cascade(
                 anchor_idx=anchor.astype(np.int64), deltas=deltas,
@@ -301,14 +301,14 @@ class ERTTrainer:
             cdf = np.cumsum(w.ravel())
         return cdf
 
-    def _fit_tree(self, rng, feat, state: _State, pair_cdf):
-        """Grow one tree on the residuals and apply its leaves to the samples' shapes; return
-        (split_idx (S, 2), split_thresh (S,), leaves (L, 2N)).  The tree is grown breadth
-        first, every node of a level searched in one pass over the samples: in one compiled
-        call for the whole tree, or level by level in numpy (the same bits)."""
+    def _fit_tree(self, feat, state: _State, i1, i2, th):
+        """Grow one tree from its candidates ``i1``, ``i2``, ``th`` (2^depth - 1, k) on the
+        residuals and apply its leaves to the samples' shapes; return (split_idx (S, 2),
+        split_thresh (S,), leaves (L, 2N)).  The tree is grown breadth first, every node of a
+        level searched in one pass over the samples: in one compiled call for the whole tree,
+        or level by level in numpy (the same bits)."""
         o = self.options
-        depth, k = o.tree_depth, o.num_test_splits
-        i1, i2, th = self._draw_tree(rng, pair_cdf, depth, k)
+        depth = o.tree_depth
         n_leaves, dim = 2 ** depth, state.resid.shape[1]
         if _train is not None:
             best = np.empty(n_leaves - 1, dtype=np.int64)
@@ -329,21 +329,36 @@ class ERTTrainer:
         return (np.stack([i1[at, best], i2[at, best]], axis=1).astype(np.int64),
                 th[at, best], leaves)
 
-    def _draw_tree(self, rng, pair_cdf, depth: int, k: int):
-        """Every node's ``k`` candidates (i1, i2 intp and th float32, (2^depth - 1, k),
-        breadth first), per level the pairs' uniforms, then the thresholds' (a pair with probability
-        proportional to its weight in ``pair_cdf``, a threshold uniform in [-64, 64))."""
+    #: most candidates drawn at once (a block of trees' worth, about 20 MB of draws)
+    DRAW_BLOCK = 1 << 20
+
+    def _tree_draws(self, rng, pair_cdf, trees: int):
+        """Each of ``trees`` trees' candidates in turn (see :meth:`_draw_trees`), drawn a
+        block of trees at a time."""
+        depth, k = self.options.tree_depth, self.options.num_test_splits
+        per_block = max(1, self.DRAW_BLOCK // ((2 ** depth - 1) * k))
+        for first in range(0, trees, per_block):
+            block = self._draw_trees(rng, pair_cdf, depth, k, min(per_block, trees - first))
+            yield from zip(*block)
+
+    def _draw_trees(self, rng, pair_cdf, depth: int, k: int, trees: int):
+        """Every node's ``k`` candidates of ``trees`` trees (i1, i2 intp and th float32, each
+        (trees, 2^depth - 1, k), nodes breadth first).  Tree after tree, the uniforms come per
+        level: first the pairs', then the thresholds' (a pair with probability proportional to
+        its weight in ``pair_cdf``, a threshold uniform in [-64, 64)); one draw of them all is
+        the same stream as a draw per tree."""
         p = self.options.feature_pool_size
         n = (2 ** depth - 1) * k
-        u = rng.random(2 * n)
+        u = rng.random((trees, 2 * n))
         ends = np.cumsum([0] + [(2 ** level) * k for level in range(depth)])
-        pair_u = np.concatenate([u[2 * a:a + b] for a, b in zip(ends[:-1], ends[1:])])
-        thresh_u = np.concatenate([u[a + b:2 * b] for a, b in zip(ends[:-1], ends[1:])])
-        pairs = np.searchsorted(pair_cdf, pair_u * pair_cdf[-1], side="right")
+        pair_at = np.concatenate([np.arange(2 * a, a + b) for a, b in zip(ends[:-1], ends[1:])])
+        thresh_at = np.concatenate([np.arange(a + b, 2 * b) for a, b in zip(ends[:-1], ends[1:])])
+        pairs = np.searchsorted(pair_cdf, u[:, pair_at] * pair_cdf[-1], side="right")
         pairs = np.minimum(pairs, p * p - 1)
-        thresh = ((thresh_u * 256 - 128) / 2).astype(np.float32)
-        return ((pairs // p).astype(np.intp).reshape(-1, k),
-                (pairs % p).astype(np.intp).reshape(-1, k), thresh.reshape(-1, k))
+        thresh = ((u[:, thresh_at] * 256 - 128) / 2).astype(np.float32)
+        shape = (trees, 2 ** depth - 1, k)
+        return tuple(np.ascontiguousarray(x.reshape(shape)) for x in (
+            (pairs // p).astype(np.intp), (pairs % p).astype(np.intp), thresh))
 
 
 def _grow_tree_numpy(feat, state: _State, i1, i2, th, depth: int):

@@ -9,10 +9,9 @@ before and after fine-tuning on the distilled training faces (``finetune_target`
 the teacher's labels; teacher: the uncompressed model's increments; trajectory: the
 uncompressed model's shapes, with DL's coefficients refitted too), the leaf memory's payload as
 the cost model sizes it and the compression (plain leaf bits / codebook leaf bits).  DL rows
-are measured twice: at the default QuantSpec (16-bit atoms and codes) and at ``NARROW`` (8-bit
-atoms and codes, shapes Q16, or Q14 / Q12 where the codes' scale leaves Q16 no room: the
-coded model's shapes need no more; plain leaves at those fractions lose next to nothing
-either, see the ``plain Q..`` rows).
+are measured twice: at the default QuantSpec (16-bit atoms and codes) and at ``NARROW``
+(8-bit atoms and codes; where they are together coarser than the shapes' Q28 the kernel shifts
+their products left, exactly).
 
 Goal (issue 14): DL at >= 30x leaf compression within 1.15x the NME of plain 16-bit leaves; the
 last lines name, per model, the most accurate DL row at >= 30x.
@@ -25,7 +24,6 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -49,10 +47,8 @@ CODEBOOKS = [dict(method="dl", atoms=64, nonzeros=2), dict(method="dl", atoms=32
 FINETUNES = [None, dict(finetune_target="residual", finetune_jitter=1, finetune_ridge=0.01),
              dict(finetune_target="teacher", finetune_jitter=1, finetune_ridge=0.01),
              dict(finetune_target="trajectory", finetune_jitter=1, finetune_ridge=0.01)]
-#: the narrow DL widths (see the module notes): 8-bit atoms and codes, shapes at the first of
-#: these fractions that the codes' scales leave room for (a right shift from atoms x codes)
-NARROW_SHAPE_FRACS = (16, 14, 12)
-NARROW = QuantSpec(shape_frac=NARROW_SHAPE_FRACS[0], atom_bits=8, code_bits=8)
+#: the narrow DL widths: 8-bit atoms and codes (their products shifted left to the shapes' Q28)
+NARROW = QuantSpec(atom_bits=8, code_bits=8)
 GOAL_COMPRESSION, GOAL_RATIO = 30.0, 1.15
 
 
@@ -83,17 +79,6 @@ def measure(model, cb, faces, qspec) -> tuple[float, int]:
     return value, sum(m["bits"] for m in est.memories if m["name"] in LEAF_MEMORIES)
 
 
-def measure_narrow(model, cb, faces):
-    """(NME, leaf memory bits, shape fraction) at the NARROW widths, or None where even the
-    last fraction leaves the codes no room."""
-    for frac in NARROW_SHAPE_FRACS:
-        try:
-            return (*measure(model, cb, faces, replace(NARROW, shape_frac=frac)), frac)
-        except ConfigError:
-            continue
-    return None
-
-
 def finetune_spec(config: dict, ft: dict) -> LeafCodebookSpec:
     """The codebook with fine-tuning ``ft`` (the trajectory goal refits DL's codes too)."""
     codes = config["method"] == "dl" and ft["finetune_target"] == "trajectory"
@@ -109,18 +94,14 @@ def main() -> None:
     faces = load_face_sets({"train": "default", "validation": "default"})
     print(f"train: {faces.description['train']}\nvalidation: {faces.description['validation']}")
     qspec = QuantSpec()
-    print(f"{'':<38}{'16-bit atoms, codes':>34}{'NARROW':>24}")
+    print(f"{'':<38}{'16-bit atoms, codes':>34}{'8-bit atoms, codes':>26}")
     print(f"{'model':<22}{'leaves':<16}{'fine-tune':<11}{'fit s':>6}{'NME':>9}{'x plain':>8}"
-          f"{'leaf kB':>9}{'compress':>9}{'NME':>9}{'x plain':>8}{'compress':>9}{'shape':>6}")
+          f"{'leaf kB':>9}{'compress':>9}{'NME':>9}{'x plain':>8}{'compress':>9}")
     goals = []
     for name, model in models(args.models, faces.train).items():
         plain, plain_bits = measure(model, None, faces, qspec)
         print(f"{name:<22}{'plain 16-bit':<16}{'':<11}{0:>6.1f}{plain:>9.5f}{1:>8.3f}"
               f"{plain_bits / 8e3:>9.1f}{1:>9.1f}", flush=True)
-        for frac in NARROW_SHAPE_FRACS:   # what the shapes' fraction alone costs
-            value, _ = measure(model, None, faces, replace(NARROW, shape_frac=frac))
-            print(f"{'':<22}{f'plain Q{frac}':<16}{'':<11}{'':>6}{value:>9.5f}"
-                  f"{value / plain:>8.3f}", flush=True)
         best = None
         for config in [CODEBOOKS[2]] if args.quick else CODEBOOKS:
             base = LeafCodebookSpec.from_mapping(config)
@@ -140,18 +121,18 @@ def main() -> None:
                        f"{value / plain:>8.3f}{bits / 8e3:>9.1f}{plain_bits / bits:>9.1f}")
                 rows = [(value, bits)]
                 if base.method == "dl":
-                    got = measure_narrow(model, cb, faces)
-                    if got is None:   # these codes need wider fields
-                        row += f"{'no fit':>30}"
+                    try:
+                        narrow, narrow_bits = measure(model, cb, faces, NARROW)
+                    except ConfigError:   # these codes need wider fields
+                        row += f"{'no fit':>26}"
                     else:
-                        narrow, narrow_bits, frac = got
                         rows.append((narrow, narrow_bits))
                         row += (f"{narrow:>9.5f}{narrow / plain:>8.3f}"
-                                f"{plain_bits / narrow_bits:>9.1f}{f'Q{frac}':>6}")
+                                f"{plain_bits / narrow_bits:>9.1f}")
                     for v, b in rows:
                         if plain_bits / b >= GOAL_COMPRESSION and (best is None or v < best[0]):
                             best = (v, b, base.label(), label, "16-bit" if b == bits
-                                    else f"NARROW Q{frac}")
+                                    else "8-bit")
                 print(row, flush=True)
         goals.append((name, plain, plain_bits, best))
     print(f"\ngoal: DL at >= {GOAL_COMPRESSION:g}x within {GOAL_RATIO}x plain's NME")

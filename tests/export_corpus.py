@@ -3,8 +3,12 @@ files) and the SHA-256 of each of their files.
 
 ``test_export_identity.py`` guards against unintended changes of the generated files: it checks
 that the exporters still write, byte for byte, what the golden hashes in
-``data/export_hashes.json`` record.  Those were last written on purpose by commit ``224e1f3``,
-which gave the ERT kernel's C++ build its speed back (operation counters only with
+``data/export_hashes.json`` record.  Those were last written on purpose by the issue-14 commit
+that lets narrow DL atoms and codes shift their products left (the DL kernel's
+``DL_PRESHIFT``, the model facts' ``dl_preshift`` in every ERT project's hwcodesign.yaml, the
+arithmetic notes of every README; nothing else changed, checked by diffing the exported
+corpus before and after).  Before that, commit ``224e1f3`` gave the ERT kernel's C++ build
+its speed back (operation counters only with
 ``-DHWC_OPERATION_COUNTERS``, the ddr fetcher's leaf-row prefetch and a cheaper stream
 stand-in, all under ``#ifndef __SYNTHESIS__``), by running this module::
 

@@ -212,7 +212,8 @@ def test_leaf_codebook_trials_count_their_decode_and_shrink_the_model(dlib_faces
                                  None)
     assert (flat.spec.eye_weight, eyes.spec.eye_weight) == (1.0, 40)
     assert not np.array_equal(flat.decoded_leaves(0), eyes.decoded_leaves(0))
-    assert fixed.spec.atom_bits == 16
+    assert (fixed.spec.atom_bits, fixed.spec.code_bits) == (8, 8)   # the space's quant widths
+    assert (eyes.spec.finetune_target, eyes.spec.finetune_codes) == ("trajectory", True)
     with pytest.raises(ConfigError, match="leaf_storage = 'ddr' is not available"):
         ev.evaluate(space.complete({**small, "leaf_codebook.method": "vq",
                                     "leaf_codebook.codewords": 16, "hls.leaf_storage": "ddr"}))

@@ -532,9 +532,6 @@ KERNEL_CASES = {
                          dict(acc_overflow="wrap", atom_bits=14, code_bits=14,
                               code_acc_bits=24), dict(trees_in_parallel=4, ap_types=True),
                          None),
-    "dl-8bit-atoms-and-codes": (dict(n_landmarks=5, n_cascades=2, n_trees=9, depth=3),
-                                dict(method="dl", atoms=6, nonzeros=2),
-                                dict(shape_frac=16, atom_bits=8, code_bits=8), {}, None),
     "dl-saturating-16bit": (dict(n_landmarks=2, n_cascades=2, n_trees=6, depth=2),
                             dict(method="dl", atoms=3, nonzeros=1),
                             dict(shape_bits=16, shape_frac=12, mean_frac=12, coef_bits=16,
@@ -567,6 +564,36 @@ def test_codebook_kernel_equals_emulator(tmp_path, case):
         wrapping = dataclasses.replace(
             fixed, spec=dataclasses.replace(fixed.spec, acc_overflow="wrap"))
         assert not np.array_equal(emulate(wrapping, faces), result.expected)
+
+
+@pytest.mark.parametrize("ap_types", [False, True])
+def test_narrow_dl_codes_shift_left_in_the_kernel_as_in_the_emulator(tmp_path, ap_types):
+    """8-bit atoms and codes, cascades whose leaves shrink 1000x each: the first cascade's
+    atoms x codes are coarser than the shape (a left shift), the next exactly as fine (no
+    shift), the last finer (a rounding right shift).  The kernel shifts every product left by
+    the model's preshift, then right by its cascade's shift: the emulator's integers, bit for
+    bit, and the float model's landmarks within the codes' rounding."""
+    from hwcodesign.quantize import QuantSpec, quantize_ert
+    from hwcodesign.quantize.leaf_codebooks import dl_preshift
+
+    model = random_model(31, pool_size=10, n_landmarks=5, n_cascades=3, n_trees=9, depth=3)
+    for cas, scale in zip(model.cascades, (1.0, 1e-3, 1e-5)):
+        cas.leaves = (cas.leaves * scale).astype(np.float32)
+    cb = compress_leaves(model, dict(method="dl", atoms=6, nonzeros=2, dl_iterations=3))
+    fixed = quantize_ert(model, QuantSpec(atom_bits=8, code_bits=8), leaf_codebook=cb)
+    books = [c.codebook for c in fixed.cascades]
+    shifts = [b.decode_shift for b in books]
+    assert shifts[0] < 0 and shifts[1] == 0 and shifts[2] > 0, shifts
+    assert dl_preshift(books) == -shifts[0]
+    faces = _image_faces(31)
+    result = _export_and_csim(fixed, tmp_path / "narrow", faces, ap_types=ap_types)
+    from hwcodesign.verify import to_pixels
+
+    got = to_pixels(result.expected, fixed.spec.out_frac)
+    want = np.concatenate([np.asarray(ShapePredictor(cb.float_model()).predict(img, boxes))
+                           for img, boxes in faces])
+    sane = [0, 1, 2, 3, 4, 6]   # not the box of +-2^31 pixels, where both wrap differently
+    assert np.abs(got[sane] - want[sane]).max() < 0.1
 
 
 @pytest.mark.parametrize("method", ["vq", "dl"])

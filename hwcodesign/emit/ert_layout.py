@@ -34,6 +34,7 @@ from ..bitwidth import container_bits, index_bits, signed_bits
 from ..errors import ExportError
 from ..quantize.ert_widths import DatapathWidths, fixed_datapath_widths
 from ..quantize.fixed_ert import FixedERT
+from ..quantize.leaf_codebooks import dl_preshift
 from .tree_padding import lane_major
 
 MODEL_MAGIC, ROWS_MAGIC = b"HWCMODL2", b"HWCROWS2"
@@ -93,6 +94,7 @@ class KernelLayout:
     codewords: int = 0        # vq: the largest codebook + its zero codeword
     atoms: int = 0            # dl
     nonzeros: int = 0         # dl: coefficient slots per leaf
+    dl_preshift: int = 0      # dl: left shift of every dictionary product (leaf_codebooks)
     types: dict = field(default_factory=dict)   # name -> (spec bits, signed)
     per_leaf: bool = False
     widths: DatapathWidths | None = None        # the intermediates' widths
@@ -293,6 +295,7 @@ def layout_of(fixed: FixedERT, kind: str, leaf_storage: str, lanes: int, *,
     if kind == "dl":
         lay.atoms = max(c.codebook.size for c in cas)
         lay.nonzeros = max(c.codebook.nonzeros for c in cas)
+        lay.dl_preshift = dl_preshift([c.codebook for c in cas])
         types["atom_t"] = (spec.atom_bits, True)
         types["atom_idx_t"] = (index_bits(lay.atoms), False)
     if kind == "ddr":
@@ -317,12 +320,12 @@ def layout_of(fixed: FixedERT, kind: str, leaf_storage: str, lanes: int, *,
 
 def cascade_table(lay: KernelLayout, fixed: FixedERT) -> np.ndarray:
     """(C, 7) the CASCADE table: trees, groups, depth, pool, shift, size and slots of each
-    cascade (shift: leaf_shift, or DL's decode_shift; size: VQ codewords K_c, DL atoms, DDR the
-    first leaf row; slots: DL coefficients per leaf, else 0)."""
+    cascade (shift: leaf_shift, or DL's decode_shift + dl_preshift; size: VQ codewords K_c, DL
+    atoms, DDR the first leaf row; slots: DL coefficients per leaf, else 0)."""
     rows, first = [], 0
     for c in fixed.cascades:
         book = c.codebook
-        shift = book.decode_shift if lay.kind == "dl" else c.leaf_shift
+        shift = book.decode_shift + lay.dl_preshift if lay.kind == "dl" else c.leaf_shift
         size = {"vq": book.size if book is not None else 0,
                 "dl": book.size if book is not None else 0, "ddr": first}.get(lay.kind, 0)
         slots = book.nonzeros if lay.kind == "dl" else 0

@@ -107,7 +107,9 @@ def _kind_values(e: ErtExport) -> dict:
                       ("CODEBOOK_COPIES", lay.codebook_copies, "a codebook copy per two lanes")]
     if e.kind == "dl":
         constants += [("MAX_ATOMS", lay.atoms, "the largest dictionary"),
-                      ("MAX_NONZEROS", lay.nonzeros, "coefficient slots of a leaf")]
+                      ("MAX_NONZEROS", lay.nonzeros, "coefficient slots of a leaf"),
+                      ("DL_PRESHIFT", lay.dl_preshift,
+                       "left shift of a dictionary product before its cascade's shift")]
         structs = fill(f"{T}/leaves/dl/struct.inc.tmpl")
     if e.kind in ("rom", "vq"):
         structs = fill(f"{T}/leaves/word.inc.tmpl")

@@ -41,6 +41,7 @@ class ModelFacts:
     max_leaf_shift: int = 0      # largest shape_frac - leaf_frac of a plain or VQ cascade
     code_sum_bits: int = 1       # widest DL L-vector entry
     max_atoms: int = 1           # most atoms of a DL cascade
+    dl_preshift: int = 0         # left shift of DL products before the rounding shift
     dl: bool = False             # the leaves are DL codes (the increment is a decoded product)
 
     def to_dict(self) -> dict:
@@ -57,7 +58,8 @@ def model_facts(fixed) -> ModelFacts:
         leaf_sum_bits=max((c.leaf_sum_bits for c in plain), default=1),
         max_leaf_shift=max((c.leaf_shift for c in plain), default=0),
         code_sum_bits=max((b.code_sum_bits for b in dl), default=1),
-        max_atoms=max((b.size for b in dl), default=1), dl=bool(dl))
+        max_atoms=max((b.size for b in dl), default=1),
+        dl_preshift=max([0] + [-b.decode_shift for b in dl]), dl=bool(dl))
 
 
 @dataclass(frozen=True)
@@ -80,7 +82,7 @@ class DatapathWidths:
     lam: int            # a DL L-vector entry
     dl_product: int     # atom * lam
     dl_dot: int         # the dictionary product of one coordinate
-    dl_round: int       # dl_dot + its rounding constant
+    dl_round: int       # (dl_dot << dl_preshift) + its rounding constant
     out_product: int    # w * shape
     out_sum: int        # (left << S) + w * shape
 
@@ -102,7 +104,8 @@ def datapath_widths(spec, n_landmarks: int, facts: ModelFacts | None = None) -> 
     box_product = min(64, BOX_BITS + unit)
     scaled = min(64, max(box_product, COORD_BITS + s_frac) + 2)
     dl_dot = min(64, spec.atom_bits + f.code_sum_bits + ceil_log2(f.max_atoms))
-    step = min(64, dl_dot + 1) if f.dl else f.leaf_sum_bits + f.max_leaf_shift
+    dl_round = min(64, dl_dot + f.dl_preshift + 1)
+    step = dl_round if f.dl else f.leaf_sum_bits + f.max_leaf_shift
     out_product = min(64, BOX_BITS + s_bits)
     return DatapathWidths(
         sim_product=sim_product, sim_dot=sim_dot, sim_room=sim_room,
@@ -111,7 +114,7 @@ def datapath_widths(spec, n_landmarks: int, facts: ModelFacts | None = None) -> 
         box_product=box_product, scaled=scaled, pixel=max(1, scaled - s_frac),
         leaf_sum=f.leaf_sum_bits, step=step, update=max(s_bits, step) + 1,
         lam=f.code_sum_bits, dl_product=spec.atom_bits + f.code_sum_bits, dl_dot=dl_dot,
-        dl_round=min(64, dl_dot + 1), out_product=out_product,
+        dl_round=dl_round, out_product=out_product,
         out_sum=min(64, max(out_product, COORD_BITS + s_frac) + 1))
 
 

@@ -56,14 +56,20 @@ For each cascade:
 
      (``code_sum_bits`` holds any sum of one leaf per tree, so the order does not matter;
      quantizing picks the largest B for which it is at most ``code_acc_bits``).  Then, once
-     per cascade and coordinate j, with r = A + B - S (0 <= r <= 62)::
+     per cascade and coordinate j, with r = A + B - S (r <= 62; negative where 8-bit atoms
+     and codes are together coarser than the shape)::
 
         dot_j = sum_l atom_q[j][l] * lam[l]                           (Q A + B, exact: |dot_j|
                                                                        < 2^62 since atom_bits +
                                                                        code_acc_bits + log2 L
                                                                        <= 64)
         step_j = (dot_j + (2^(r-1) if r > 0 else 0)) >> r             (Q S, half up)
+                 (r < 0: dot_j << -r, exact: atom_bits + code_acc_bits + log2 L - r <= 64)
         cur_j = acc_overflow(cur_j + step_j, shape_bits).
+
+     (The kernel computes both cases as ``((dot_j << P) + 2^(r+P-1)) >> (r + P)``, no rounding
+     constant for r + P = 0, with P = ``leaf_codebooks.dl_preshift`` the model's most negative
+     r negated, or 0: the same integer, and one shift per cascade in its table.)
 
 Finally, in image pixels (Q O)::
 

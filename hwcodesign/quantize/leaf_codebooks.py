@@ -632,7 +632,8 @@ class FixedVQLeaves:
 class FixedDLLeaves:
     """One cascade's DL leaves in integers: ``atoms_q`` (2N, L) int64 Q ``atom_frac`` in
     ``atom_bits``; per leaf ``atom_idx`` (T, 2^d, alpha) and ``codes_q`` (T, 2^d, alpha) int64
-    Q ``code_frac`` in ``code_bits``; ``decode_shift`` = atom_frac + code_frac - shape_frac."""
+    Q ``code_frac`` in ``code_bits``; ``decode_shift`` = atom_frac + code_frac - shape_frac
+    (negative: the product is shifted left, exactly)."""
 
     atoms_q: np.ndarray
     atom_idx: np.ndarray
@@ -690,10 +691,11 @@ def _quantize_vq(cb: CompressedLeaves, spec) -> list[FixedVQLeaves]:
 _MAX_ATOM_FRAC, _MAX_CODE_FRAC = 30, 48
 
 
-def _quantize_dl(code: DLLeaves, spec, where: str) -> FixedDLLeaves:
+def _quantize_dl(code: DLLeaves, spec) -> FixedDLLeaves:
     """Atoms at the most fractional bits that hold the largest in ``atom_bits``; codes at the
     most that hold the largest in ``code_bits`` and keep the L-vector within ``code_acc_bits``;
-    ``decode_shift`` in [0, 62]."""
+    ``decode_shift`` = atom_frac + code_frac - shape_frac, negative (a left shift, exact) where
+    narrow atoms and codes are together coarser than the shape."""
     s = spec.shape_frac
     atom_frac = most_frac(code.atoms, spec.atom_bits, _MAX_ATOM_FRAC, -s)
     atoms_q = to_fixed(code.atoms, atom_frac)
@@ -703,14 +705,15 @@ def _quantize_dl(code: DLLeaves, spec, where: str) -> FixedDLLeaves:
     while _code_bound(codes_q).bit_length() + 1 > spec.code_acc_bits:
         code_frac -= 1
         codes_q = to_fixed(code.coefs, code_frac)
-    shift = atom_frac + code_frac - s
-    if shift < 0:
-        raise ConfigError(f"quant spec: {where}: atom_bits = {spec.atom_bits} and code_bits = "
-                          f"{spec.code_bits} (code_acc_bits = {spec.code_acc_bits}) leave the "
-                          f"atoms Q{atom_frac} and codes Q{code_frac}, together below "
-                          f"shape_frac = {s}; widen them")
     return FixedDLLeaves(atoms_q, code.atom_idx.astype(np.int64), codes_q, atom_frac, code_frac,
-                         shift)
+                         atom_frac + code_frac - s)
+
+
+def dl_preshift(codes: list) -> int:
+    """The left shift every DL dictionary product takes before its cascade's rounding shift
+    ``decode_shift + dl_preshift`` (>= 0): the most negative decode_shift of ``codes``
+    (FixedDLLeaves), negated, or 0 (see :mod:`hwcodesign.quantize.fixed_ert`)."""
+    return max([0] + [-c.decode_shift for c in codes])
 
 
 def quantize_leaf_codes(cb: CompressedLeaves, spec) -> list:
@@ -727,4 +730,15 @@ def quantize_leaf_codes(cb: CompressedLeaves, spec) -> list:
         raise ConfigError(f"quant spec: atom_bits + code_acc_bits + log2(atoms) = "
                           f"{spec.atom_bits} + {spec.code_acc_bits} + {log_l} must be at most "
                           "64, so that a cascade's dictionary product fits 64 bits")
-    return [_quantize_dl(c, spec, f"cascade {i}") for i, c in enumerate(cb.cascades)]
+    codes = [_quantize_dl(c, spec) for c in cb.cascades]
+    pre = dl_preshift(codes)
+    if spec.atom_bits + spec.code_acc_bits + log_l + pre > 64:
+        worst = int(np.argmin([c.decode_shift for c in codes]))
+        raise ConfigError(f"quant spec: cascade {worst}: atom_bits = {spec.atom_bits} and "
+                          f"code_bits = {spec.code_bits} leave the atoms "
+                          f"Q{codes[worst].atom_frac} and codes Q{codes[worst].code_frac}, "
+                          f"{pre} bits below shape_frac = {spec.shape_frac}; with "
+                          f"code_acc_bits = {spec.code_acc_bits} and log2(atoms) = {log_l} the "
+                          "shifted dictionary product passes 64 bits: narrow code_acc_bits or "
+                          "shape_frac, or widen the atoms or codes")
+    return codes

@@ -312,7 +312,10 @@ def _dl_step(cur, code, leaf, spec, count):
     _tally(count, "decode_macs", dot, per=code.size)
     _tally(count, "bytes_codebook", dot, per=code.size * byte_count(spec.atom_bits))
     r = code.decode_shift
-    step = (dot + (np.int64(1) << np.int64(r - 1) if r > 0 else 0)) >> np.int64(r)
+    if r >= 0:
+        step = (dot + (np.int64(1) << np.int64(r - 1) if r > 0 else 0)) >> np.int64(r)
+    else:   # coarser than the shape: exact (|dot| << -r < 2^63, checked when quantizing)
+        step = dot << np.int64(-r)
     _tally(count, "leaf_adds", step)  # one add into the shape per coordinate
     bits = spec.shape_bits
     return wrap(cur + step, bits) if spec.acc_overflow == "wrap" else sat(cur + step, bits)

@@ -29,6 +29,9 @@ quant:
   leaf_bits: [8, 12, 16]
   coordinate_bits: 32
   threshold_bits: 9
+  # DL atoms and codes: 8 bits lose nothing measurable here and halve the dictionary
+  atom_bits: 8
+  code_bits: 8
 leaf_codebook:
   method: [none, vq, dl]
   codewords: [16, 64, 256]

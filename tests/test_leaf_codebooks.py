@@ -638,6 +638,11 @@ def test_codebook_errors_name_what_and_where(tmp_path):
         quantize_ert(model, QuantSpec(atom_bits=24, code_acc_bits=40), leaf_codebook=cb)
     with pytest.raises(ConfigError, match="code_acc_bits"):
         QuantSpec(code_acc_bits=41)
+    # 4-bit codes leave the products far below the shape's Q28: shifted left, they pass 64 bits
+    with pytest.raises(ConfigError, match=r"cascade \d: atom_bits = 20 and code_bits = 4 .*"
+                                          r"bits below shape_frac = 28.*passes 64 bits"):
+        quantize_ert(model, QuantSpec(atom_bits=20, code_bits=4, code_acc_bits=40),
+                     leaf_codebook=cb)
     fixed = quantize_ert(model, leaf_codebook=cb)
     faces = tb_data.default_tb_faces()
     with pytest.raises(ExportError, match="on chip.*'ddr'"):

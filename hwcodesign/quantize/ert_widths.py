@@ -21,6 +21,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 from ..bitwidth import signed_bits
+from .leaf_codebooks import dl_preshift
 
 #: the kernel's int arguments (box corners, image size) and a difference of two of them
 COORD_BITS, BOX_BITS = 32, 33
@@ -59,7 +60,7 @@ def model_facts(fixed) -> ModelFacts:
         max_leaf_shift=max((c.leaf_shift for c in plain), default=0),
         code_sum_bits=max((b.code_sum_bits for b in dl), default=1),
         max_atoms=max((b.size for b in dl), default=1),
-        dl_preshift=max([0] + [-b.decode_shift for b in dl]), dl=bool(dl))
+        dl_preshift=dl_preshift(dl), dl=bool(dl))
 
 
 @dataclass(frozen=True)

@@ -213,16 +213,24 @@ def dlib5_head(dlib_model_path):
     return ERTModel(model.mean_shape, model.cascades[:2])   # the first two cascades suffice
 
 
+def _train_batch(xml, jitter: int = 0):
+    from hwcodesign.quantize.leaf_codebooks import _training_faces
+
+    return _training_faces(xml, jitter, 0, False, need_landmarks=False)[0]
+
+
+def _cascade0_leaves(model, batch):
+    cas = model.cascades[0]
+    cur = np.broadcast_to(model.mean_shape, (batch.n_faces,) + model.mean_shape.shape).copy()
+    return leaf_assignments(batch.features(model.mean_shape, cur, cas.anchor_idx, cas.deltas),
+                            cas)
+
+
 def _cascade0_gap(model, cb, xml):
     """Mean squared distance, over the training faces, between cascade 0's increment under the
     source leaves (the teacher) and under the coded ones."""
-    from hwcodesign.quantize.leaf_codebooks import _training_faces
-
-    batch, _ = _training_faces(xml, 0, 0, False, need_landmarks=False)
     cas = model.cascades[0]
-    cur = np.broadcast_to(model.mean_shape, (batch.n_faces,) + model.mean_shape.shape).copy()
-    leaf_of = leaf_assignments(batch.features(model.mean_shape, cur, cas.anchor_idx,
-                                              cas.deltas), cas)
+    leaf_of = _cascade0_leaves(model, _train_batch(xml))
     t = np.arange(cas.n_trees)
     teacher = cas.leaves.astype(np.float64)[t, leaf_of].sum(axis=1)
     coded = cb.decoded_leaves(0).astype(np.float64)[t, leaf_of].sum(axis=1)
@@ -255,9 +263,8 @@ def test_residual_finetune_lowers_the_training_residual_of_each_refit(dlib_faces
         tuned = compress_leaves(model, spec, samples=xml)
         batch, points = _training_faces(xml, 2, spec.seed, False)
         cas = model.cascades[0]
-        cur = np.broadcast_to(model.mean_shape, (batch.n_faces, 68, 2)).copy()
-        leaf_of = leaf_assignments(batch.features(model.mean_shape, cur, cas.anchor_idx,
-                                                  cas.deltas), cas)
+        cur = np.broadcast_to(model.mean_shape, (batch.n_faces, 68, 2))
+        leaf_of = _cascade0_leaves(model, batch)
         resid = (batch.to_unit(points) - cur).reshape(batch.n_faces, -1).astype(np.float64)
         t = np.arange(cas.n_trees)
         err = {name: ((resid - cb.decoded_leaves(0).astype(np.float64)[t, leaf_of]
@@ -273,19 +280,6 @@ def test_finetune_refuses_samples_of_another_landmark_count(dlib_faces):
                         samples=dlib_faces / "training_with_face_landmarks.xml")
     with pytest.raises(DatasetError, match="XML path or FaceSamples"):
         compress_leaves(model, LeafCodebookSpec(codewords=4), samples=[1, 2])
-
-
-def _train_batch(xml, jitter: int = 0):
-    from hwcodesign.quantize.leaf_codebooks import _training_faces
-
-    return _training_faces(xml, jitter, 0, False, need_landmarks=False)[0]
-
-
-def _cascade0_leaves(model, batch):
-    cas = model.cascades[0]
-    cur = np.broadcast_to(model.mean_shape, (batch.n_faces,) + model.mean_shape.shape).copy()
-    return leaf_assignments(batch.features(model.mean_shape, cur, cas.anchor_idx, cas.deltas),
-                            cas)
 
 
 @pytest.mark.parametrize("per_solve", [2048, 24])

@@ -17,9 +17,11 @@ from ..config import Boolean, Choice, Constraint, Integer, Real, String, check_v
 from ..errors import ConfigError
 
 LEAF_CODEBOOK_METHODS = ("none", "vq", "dl")
-#: leaf_codebook keys that go to LeafCodebookSpec as they are (besides the sizes)
-CODEBOOK_TUNING_KEYS = ("eye_weight", "finetune_target", "finetune_codes", "finetune_ridge",
-                        "finetune_jitter")
+#: leaf_codebook keys that go to LeafCodebookSpec as they are (besides the sizes) -> the
+#: methods they exist for
+CODEBOOK_TUNING_KEYS = {"eye_weight": ("vq", "dl"), "finetune_target": ("vq", "dl"),
+                        "finetune_codes": ("dl",), "finetune_ridge": ("vq", "dl"),
+                        "finetune_jitter": ("vq", "dl")}
 CNN_MODELS = ("digits",)
 #: ``quant.coordinate_bits``: shape_bits with shape_frac = bits - 4
 COORDINATE_BITS = Integer(16, 32)
@@ -180,9 +182,8 @@ SCHEMAS = {"pretrained": _pretrained_schema, "train": _train_schema, "quant": _q
 CONDITIONS = {"leaf_codebook.codewords": ("leaf_codebook.method", ("vq",)),
               "leaf_codebook.atoms": ("leaf_codebook.method", ("dl",)),
               "leaf_codebook.nonzeros": ("leaf_codebook.method", ("dl",)),
-              **{f"leaf_codebook.{key}": ("leaf_codebook.method", ("vq", "dl"))
-                 for key in CODEBOOK_TUNING_KEYS if key != "finetune_codes"},
-              "leaf_codebook.finetune_codes": ("leaf_codebook.method", ("dl",)),
+              **{f"leaf_codebook.{key}": ("leaf_codebook.method", methods)
+                 for key, methods in CODEBOOK_TUNING_KEYS.items()},
               "cnn.c": ("cnn.method", ("dl",)),
               "cnn.alpha": ("cnn.method", ("dl",)),
               **{f"pretrained.{k}": ("pretrained.model", lambda v: not trains_from_scratch(v))

@@ -82,12 +82,11 @@ def make_objective(space: SearchSpace, evaluator, *, out_dir=None, label: str = 
     def objective(trial):
         first_heartbeat(trial)
         trial.set_user_attr("worker", label)
-        if surplus is not None:
-            if surplus(trial.study, trial.number):
-                import optuna
+        if surplus is not None and surplus(trial.study, trial.number):
+            import optuna
 
-                trial.set_user_attr("surplus", True)
-                raise optuna.TrialPruned("the study's target is reached by earlier trials")
+            trial.set_user_attr("surplus", True)
+            raise optuna.TrialPruned("the study's target is reached by earlier trials")
         config = space.sample(trial)
         trial.set_user_attr("config", config)
         twin = _completed_twin(trial, config)
